@@ -1,0 +1,73 @@
+"""Small checks shared by blocks and laws; each raises :class:`ConfigError` naming the field."""
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+import torch
+
+from .errors import ConfigError
+
+DEFAULT_DTYPE = torch.float64
+
+
+def as_tensor(value: Any, field: str, dtype: torch.dtype = DEFAULT_DTYPE, ndim: int | None = None) -> torch.Tensor:
+    """Convert ``value`` to a tensor of ``dtype``; raise ``ConfigError(field)`` if it cannot be.
+
+    ``ndim`` (when given) is the required number of dimensions.
+    """
+    if isinstance(value, bool):
+        raise ConfigError(field, f"expected a number or array, got bool {value!r}")
+    try:
+        t = torch.as_tensor(np.asarray(value, dtype=float) if not isinstance(value, torch.Tensor) else value, dtype=dtype)
+    except (TypeError, ValueError) as exc:
+        raise ConfigError(field, f"expected a number or array, got {value!r} ({exc})") from None
+    if ndim is not None and t.ndim != ndim:
+        raise ConfigError(field, f"expected {ndim} dimension(s), got shape {tuple(t.shape)} (value {value!r})")
+    if not torch.isfinite(t).all():
+        raise ConfigError(field, f"must be finite, got {value!r}")
+    return t
+
+
+def nonneg(value: Any, field: str) -> float:
+    """A non-negative finite float."""
+    try:
+        v = float(value)
+    except (TypeError, ValueError):
+        raise ConfigError(field, f"expected a non-negative number, got {value!r}") from None
+    if not np.isfinite(v) or v < 0:
+        raise ConfigError(field, f"must be >= 0, got {value!r}")
+    return v
+
+
+def positive(value: Any, field: str) -> float:
+    """A strictly positive finite float."""
+    try:
+        v = float(value)
+    except (TypeError, ValueError):
+        raise ConfigError(field, f"expected a positive number, got {value!r}") from None
+    if not np.isfinite(v) or v <= 0:
+        raise ConfigError(field, f"must be > 0, got {value!r}")
+    return v
+
+
+def check_hurwitz(A: torch.Tensor, field: str) -> None:
+    """Raise unless every eigenvalue of the square matrix (or batch of matrices) ``A`` has Re < 0."""
+    if A.ndim < 2 or A.shape[-1] != A.shape[-2]:
+        raise ConfigError(field, f"must be a square matrix, got shape {tuple(A.shape)}")
+    eig = torch.linalg.eigvals(A)
+    worst = eig.real.max().item()
+    if worst >= 0:
+        raise ConfigError(field, f"must be Hurwitz (all eigenvalues in the open left half plane); "
+                                 f"largest real part is {worst:.6g} for {A.tolist()}")
+
+
+def check_pd(M: torch.Tensor, field: str) -> None:
+    """Raise unless ``M`` (square, or a batch) is symmetric positive definite."""
+    if M.ndim < 2 or M.shape[-1] != M.shape[-2]:
+        raise ConfigError(field, f"must be a square matrix, got shape {tuple(M.shape)}")
+    if not torch.allclose(M, M.transpose(-1, -2), atol=1e-12 * max(1.0, M.abs().max().item())):
+        raise ConfigError(field, f"must be symmetric, got {M.tolist()}")
+    lam = torch.linalg.eigvalsh(M).min().item()
+    if lam <= 0:
+        raise ConfigError(field, f"must be positive definite; smallest eigenvalue is {lam:.6g}")

@@ -1,0 +1,163 @@
+"""Linear design helpers and classical controllers: Lyapunov P, LQR, PID."""
+from __future__ import annotations
+
+from typing import Tuple
+
+import numpy as np
+import scipy.linalg
+import torch
+
+from .._validate import as_tensor, check_hurwitz, check_pd, nonneg
+from ..errors import BuildError, ConfigError
+from ..sim.block import StateDecl
+from .base import Controller
+
+Tensor = torch.Tensor
+
+
+def lyapunov_P(A_c, Q=None) -> Tensor:
+    """Solution ``P = Pᵀ ≻ 0`` of ``A_cᵀ P + P A_c = −Q`` (Nguyen 2008 eq. 17); ``Q = I`` by default.
+
+    Uses :func:`scipy.linalg.solve_continuous_lyapunov`.  ``A_c`` must be Hurwitz.
+    """
+    A_c = as_tensor(A_c, "A_c", ndim=2)
+    check_hurwitz(A_c, "A_c")
+    n = A_c.shape[0]
+    Q = torch.eye(n, dtype=torch.float64) if Q is None else as_tensor(Q, "Q", ndim=2)
+    check_pd(Q, "Q")
+    P = scipy.linalg.solve_continuous_lyapunov(A_c.numpy().T, -Q.numpy())
+    P = 0.5 * (P + P.T)
+    return torch.as_tensor(P, dtype=torch.float64)
+
+
+def lqr(A, B, Q, R) -> Tuple[Tensor, Tensor]:
+    """Continuous LQR: ``K = R⁻¹ Bᵀ P`` with ``P`` the stabilising solution of the ARE
+    ``AᵀP + PA − PBR⁻¹BᵀP + Q = 0`` (:func:`scipy.linalg.solve_continuous_are`).
+
+    Returns
+    -------
+    K : (m, n)
+    P : (n, n)
+    """
+    A = np.asarray(torch.as_tensor(A, dtype=torch.float64))
+    B = np.asarray(torch.as_tensor(B, dtype=torch.float64))
+    if B.ndim == 1:
+        B = B.reshape(-1, 1)
+    Q = np.atleast_2d(np.asarray(Q, dtype=float))
+    R = np.atleast_2d(np.asarray(R, dtype=float))
+    check_pd(torch.as_tensor(R), "controller.R")
+    if Q.shape != A.shape:
+        raise ConfigError("controller.Q", f"must be {A.shape}, got {Q.shape}")
+    P = scipy.linalg.solve_continuous_are(A, B, Q, R)
+    K = np.linalg.solve(R, B.T @ P)
+    return torch.as_tensor(K), torch.as_tensor(0.5 * (P + P.T))
+
+
+class LQRController(Controller):
+    """``u = −K x + N r``; ``K`` given or designed by :func:`lqr` from the plant's nominal model.
+
+    Parameters
+    ----------
+    K : (m, n), optional
+    Q : (n, n), R : (m, m), optional
+        LQR weights used when ``K`` is not given.
+    N : (m, p), optional
+        Reference feed-forward (zero without a reference).
+    """
+
+    def __init__(self, K=None, Q=None, R=None, N=None):
+        super().__init__()
+        if K is None and (Q is None or R is None):
+            raise ConfigError("controller.K", "give either K or both Q and R")
+        self._K = None if K is None else as_tensor(K, "controller.K")
+        self._Q, self._R = Q, R
+        self._N = None if N is None else as_tensor(N, "controller.N")
+
+    def bind(self, loop):
+        if self._K is None:
+            A, B = loop.plant.nominal_linear_model()
+            K, _ = lqr(A, B, self._Q, self._R)
+        else:
+            K = self._K.reshape(loop.plant.n_inputs, -1)
+        if K.shape[1] != loop.plant.n_states:
+            raise BuildError(f"controller.K has {K.shape[1]} columns but the plant has {loop.plant.n_states} states")
+        self.register_buffer("K", K)
+        self.register_buffer("N", self._N if self._N is not None else torch.zeros(K.shape[0], 0, dtype=K.dtype))
+
+    def output(self, t, s, sig):
+        x = self.measurement(sig)
+        u = -x @ self.K.T
+        out = {"u": u}
+        if "r" in sig and self.N.shape[1] > 0:
+            u = u + sig["r"] @ self.N.reshape(self.K.shape[0], -1).T
+            out["u"] = u
+        if "x_m" in sig:
+            out["e"] = x - sig["x_m"]
+        return out
+
+
+class PID(Controller):
+    """PID on one output: ``u = Kp ε + Ki ∫ε + Kd·N s/(s+N) ε`` with ``ε = r − y[output]``.
+
+    The recorded tracking error follows the framework's convention, ``e = y − r``.
+
+    Parameters
+    ----------
+    Kp, Ki, Kd : float
+    N : float
+        Derivative filter bandwidth (rad/s).
+    output : int
+        Index of the plant output that tracks ``r``.
+    """
+
+    def __init__(self, Kp: float = 1.0, Ki: float = 0.0, Kd: float = 0.0, N: float = 100.0, output: int = 0):
+        super().__init__()
+        self.Kp, self.Ki, self.Kd = float(Kp), nonneg(Ki, "controller.Ki"), nonneg(Kd, "controller.Kd")
+        self.N = float(N)
+        if self.N <= 0:
+            raise ConfigError("controller.N", f"must be > 0, got {N!r}")
+        self.index = int(output)
+
+    def bind(self, loop):
+        if loop.reference is None:
+            raise BuildError("controller (PID) needs a reference command r(t)")
+
+    def state_decl(self):
+        return {"z": StateDecl((1,)), "v": StateDecl((1,))}
+
+    def initial_state(self, batch, dtype, device):
+        return {"z": torch.zeros(1, dtype=dtype, device=device), "v": torch.zeros(1, dtype=dtype, device=device)}
+
+    def _eps(self, sig):
+        return sig["r"][:, :1] - sig["y"][:, self.index:self.index + 1]
+
+    def output(self, t, s, sig):
+        eps = self._eps(sig)
+        d = self.Kd * self.N * (eps - s["v"])
+        u = self.Kp * eps + self.Ki * s["z"] + d
+        return {"u": u, "e": -eps}
+
+    def derivative(self, t, s, sig):
+        eps = self._eps(sig)
+        return {"z": eps, "v": self.N * (eps - s["v"])}
+
+
+def model_matching_gains(A, B, A_m, B_m, tol: float = 1e-9) -> Tuple[Tensor, Tensor]:
+    """``K_x, K_r`` with ``A − B K_x = A_m`` and ``B K_r = B_m`` (least squares via ``B⁺``).
+
+    Raises :class:`BuildError` when the reference model is not matchable (residual > ``tol``).
+    """
+    Bp = torch.linalg.pinv(B)
+    K_x = Bp @ (A - A_m)
+    K_r = Bp @ B_m
+    res = (A - B @ K_x - A_m).abs().max().item()
+    if res > tol:
+        raise BuildError(f"controller: reference model A_m = {A_m.tolist()} is not matchable by u = -K_x x with "
+                         f"B = {B.tolist()} (residual {res:.3g}); give K_x explicitly or change A_m")
+    res_r = (B @ K_r - B_m).abs().max().item()
+    if res_r > tol:
+        raise BuildError(f"controller: B_m = {B_m.tolist()} is not in the range of B = {B.tolist()} "
+                         f"(residual {res_r:.3g})")
+    return K_x, K_r
+
+

@@ -1,0 +1,7 @@
+"""Adaptive laws: composable terms, projection, dead zone."""
+from .base import AdaptiveLaw, DeadZone, LawTerm, Projection
+from .projection import BoxProjection, NormBallProjection
+from .terms import EModification, Gradient, OptimalControlModification, OutputWeighting, SigmaModification
+
+__all__ = ["AdaptiveLaw", "LawTerm", "Projection", "DeadZone", "Gradient", "SigmaModification", "EModification",
+           "OptimalControlModification", "OutputWeighting", "NormBallProjection", "BoxProjection"]

@@ -1,0 +1,271 @@
+"""Adaptive laws as composable terms.
+
+A law computes the rate of the adapted weights ``Θ`` (shape ``(B, m, p)``) from the
+features ``Φ`` (``(B, m)``) and a *context* the controller provides::
+
+    dΘ/dt = Proj( dz(e) · Γ · Σ_k term_k(Θ, Φ, context) )
+
+* terms add (gradient + σ-modification, gradient + optimal control modification, …);
+* ``Γ`` belongs to the law and scales every term (scalar, one scalar per batch member,
+  an ``(m, m)`` positive definite matrix, or one per member);
+* ``dz`` is an optional dead zone on the error, ``Proj`` an optional projection;
+* a term marked *stiff* (OCM's damping at very large Γ) may be integrated exactly
+  instead, by :meth:`AdaptiveLaw.exact_update` (Lie splitting).
+
+Sign convention
+---------------
+neuroadapt uses ``e = x − x_m`` (plant minus reference model) and adaptive signals that
+enter the control with a minus sign, ``u = … − Θᵀφ(x)``.  With ``de/dt = A_c e −
+B Θ̃ᵀΦ`` the standard MRAC law is then ``dΘ/dt = +Γ Φ eᵀ P B``, which is the
+``−Γ Φ eᵀ P B`` of papers that write ``e = x_m − x`` (Nguyen 2008).
+
+Context
+-------
+Constants (bound once): ``P`` (n, n), ``B`` (n, p), ``A_c`` (n, n), …;
+signals (each evaluation): ``e`` (B, n), …  A term lists what it ``requires``; a
+missing entry is a :class:`~neuroadapt.errors.BuildError` when the loop is built.
+"""
+from __future__ import annotations
+
+from typing import Dict, Iterable, Mapping, Optional, Sequence
+
+import torch
+
+from .._validate import as_tensor, check_pd
+from ..errors import BuildError, ConfigError
+
+Tensor = torch.Tensor
+
+
+def per_member(value, field: str, allow_zero: bool = True) -> Tensor:
+    """A non-negative scalar or a ``(B,)`` array of them, as a tensor shaped ``(1|B, 1, 1)``."""
+    v = as_tensor(value, field)
+    if v.ndim > 1:
+        raise ConfigError(field, f"expected a scalar or one value per batch member, got shape {tuple(v.shape)}")
+    if (v < 0).any() or (not allow_zero and (v == 0).any()):
+        raise ConfigError(field, f"must be {'>= 0' if allow_zero else '> 0'}, got {v.tolist()}")
+    return v.reshape(-1, 1, 1)
+
+
+class LawTerm:
+    """One additive term ``y(Θ, Φ, ctx)`` of ``dΘ/dt = Γ Σ y``; subclass and implement :meth:`__call__`.
+
+    Attributes
+    ----------
+    requires : tuple of str
+        Context entries the term reads (constants or signals).
+    stiff : bool
+        True when the term is integrated by :meth:`exact_flow` instead of the explicit integrator.
+    """
+
+    requires: Sequence[str] = ()
+    stiff: bool = False
+
+    def bind(self, const: Mapping[str, Tensor], m: int, p: int) -> None:
+        """Precompute from the constant context (called once)."""
+
+    def __call__(self, Theta: Tensor, Phi: Tensor, ctx: Mapping[str, Tensor]) -> Tensor:
+        raise NotImplementedError
+
+    def exact_flow(self, Theta: Tensor, Phi: Tensor, ctx, dt: float, gamma_apply, scale: Tensor) -> Tensor:
+        raise NotImplementedError(f"{type(self).__name__} has no exact update")
+
+    def describe(self) -> dict:
+        return {"type": getattr(self, "type_name", type(self).__name__)}
+
+
+class Projection:
+    """Base of projections wrapping a law's rate; see :mod:`neuroadapt.laws.projection`."""
+
+    requires_diagonal_gamma = False
+
+    def bind(self, m: int, p: int) -> None:
+        pass
+
+    def __call__(self, Theta: Tensor, rate: Tensor, gamma_apply) -> Tensor:
+        raise NotImplementedError
+
+    def post_step(self, Theta: Tensor) -> Tensor:
+        """Map a state that left the set by integration error back onto it."""
+        return Theta
+
+    def contains(self, Theta: Tensor, tol: float = 0.0) -> Tensor:
+        raise NotImplementedError
+
+
+class DeadZone:
+    """Dead zone on the tracking error: adaptation is off while ``‖e‖ ≤ e0``.
+
+    With ``width > 0`` the switch is a continuous ramp ``clip((‖e‖ − e0)/width, 0, 1)``
+    (Lipschitz, better for fixed-step integration); ``width = 0`` is the hard switch.
+    """
+
+    requires = ("e",)
+
+    def __init__(self, e0: float, width: float = 0.0):
+        from .._validate import nonneg
+
+        self.e0 = nonneg(e0, "law.dead_zone.e0")
+        self.width = nonneg(width, "law.dead_zone.width")
+
+    def __call__(self, ctx) -> Tensor:
+        en = torch.linalg.vector_norm(ctx["e"].reshape(ctx["e"].shape[0], -1), dim=1)
+        if self.width > 0:
+            f = ((en - self.e0) / self.width).clamp(0.0, 1.0)
+        else:
+            f = (en > self.e0).to(en.dtype)
+        return f.reshape(-1, 1, 1)
+
+
+class AdaptiveLaw:
+    """``dΘ/dt = Proj(dz · Γ Σ terms)`` — see the module docstring.
+
+    Parameters
+    ----------
+    Gamma : float, (B,), (m, m) or (B, m, m)
+        Adaptation gain: positive scalar, per-member positive scalars, or symmetric positive
+        definite matrices.  A ``(B,)`` vector is distinguished from ``(m, m)`` by its dimension.
+    terms : sequence of LawTerm
+    projection : Projection, optional
+    dead_zone : DeadZone, optional
+    """
+
+    def __init__(self, Gamma, terms: Iterable[LawTerm], projection: Optional[Projection] = None,
+                 dead_zone: Optional[DeadZone] = None):
+        self.terms = list(terms)
+        if not self.terms:
+            raise ConfigError("law.terms", "needs at least one term (for example [{type: gradient}])")
+        for i, t in enumerate(self.terms):
+            if not isinstance(t, LawTerm):
+                raise ConfigError(f"law.terms[{i}]", f"expected a LawTerm, got {t!r}")
+        G = as_tensor(Gamma, "law.Gamma")
+        if G.ndim == 0:
+            if G.item() <= 0:
+                raise ConfigError("law.Gamma", f"must be > 0, got {G.item()!r}")
+            self.gamma_kind = "scalar"
+        elif G.ndim == 1:
+            if (G <= 0).any():
+                raise ConfigError("law.Gamma", f"per-member gains must be > 0, got {G.tolist()}")
+            self.gamma_kind = "member"
+        elif G.ndim in (2, 3):
+            check_pd(G, "law.Gamma")
+            self.gamma_kind = "matrix" if G.ndim == 2 else "member_matrix"
+        else:
+            raise ConfigError("law.Gamma", f"expected a scalar, (B,), (m, m) or (B, m, m), got shape {tuple(G.shape)}")
+        self.Gamma = G
+        self.projection = projection
+        self.dead_zone = dead_zone
+        self.const: Dict[str, Tensor] = {}
+        self._bound = False
+
+    # ---------------------------------------------------------------- binding
+    @property
+    def requires(self) -> set:
+        req = set()
+        for t in self.terms:
+            req |= set(t.requires)
+        if self.dead_zone is not None:
+            req |= set(self.dead_zone.requires)
+        return req
+
+    def bind(self, const: Mapping[str, Tensor], signals: Iterable[str], m: int, p: int, owner: str = "controller"):
+        """Check that the context has what every term needs and precompute; ``m`` features, ``p`` outputs."""
+        have = set(const) | set(signals)
+        for i, t in enumerate(self.terms):
+            missing = [r for r in t.requires if r not in have]
+            if missing:
+                raise BuildError(f"law.terms[{i}] ({type(t).__name__}) needs {missing} but {owner} provides only "
+                                 f"{sorted(have)}")
+        if self.dead_zone is not None and "e" not in have:
+            raise BuildError(f"law.dead_zone needs the error 'e' but {owner} provides only {sorted(have)}")
+        if self.gamma_kind in ("matrix", "member_matrix") and self.Gamma.shape[-1] != m:
+            raise ConfigError("law.Gamma", f"is {tuple(self.Gamma.shape[-2:])} but the network has {m} features")
+        if self.projection is not None:
+            if self.projection.requires_diagonal_gamma and self.gamma_kind in ("matrix", "member_matrix"):
+                G = self.Gamma
+                if not torch.allclose(G, torch.diag_embed(torch.diagonal(G, dim1=-2, dim2=-1))):
+                    raise ConfigError("law.projection", "box projection needs a scalar or diagonal Gamma")
+            self.projection.bind(m, p)
+        self.const = {k: torch.as_tensor(v, dtype=torch.float64) for k, v in const.items()}
+        if "P" in self.const and "B" in self.const:
+            self.const["PB"] = self.const["P"] @ self.const["B"]
+        for t in self.terms:
+            t.bind(self.const, m, p)
+        self.m, self.p = m, p
+        self._bound = True
+        return self
+
+    @property
+    def has_stiff(self) -> bool:
+        return any(t.stiff for t in self.terms)
+
+    # ---------------------------------------------------------------- Γ
+    def gamma_apply(self, Y: Tensor) -> Tensor:
+        """``Γ Y`` for ``Y`` of shape ``(B, m, k)``."""
+        G = self.Gamma.to(Y.dtype)
+        if self.gamma_kind == "scalar":
+            return G * Y
+        if self.gamma_kind == "member":
+            return G.reshape(-1, 1, 1) * Y
+        if self.gamma_kind == "matrix":
+            return torch.matmul(G, Y)
+        return torch.bmm(G.expand(Y.shape[0], -1, -1) if G.shape[0] == 1 else G, Y)
+
+    # ---------------------------------------------------------------- evaluation
+    def context(self, signals: Mapping[str, Tensor]) -> Dict[str, Tensor]:
+        ctx = dict(self.const)
+        ctx.update(signals)
+        if "e" in ctx and "PB" in ctx:
+            e = ctx["e"]
+            ctx["ePB"] = e @ ctx["PB"].to(e.dtype)
+        return ctx
+
+    def rate(self, Theta: Tensor, Phi: Tensor, signals: Mapping[str, Tensor]) -> Tensor:
+        """Explicit part of ``dΘ/dt``: ``(B, m, p)``."""
+        if not self._bound:
+            raise BuildError("adaptive law used before bind(); the controller must bind it when the loop is built")
+        ctx = self.context(signals)
+        y = None
+        for t in self.terms:
+            if t.stiff:
+                continue
+            v = t(Theta, Phi, ctx)
+            y = v if y is None else y + v
+        if y is None:
+            y = torch.zeros_like(Theta)
+        r = self.gamma_apply(y)
+        if self.dead_zone is not None:
+            r = self.dead_zone(ctx) * r
+        if self.projection is not None:
+            r = self.projection(Theta, r, self.gamma_apply)
+        return r
+
+    def full_rate(self, Theta: Tensor, Phi: Tensor, signals: Mapping[str, Tensor]) -> Tensor:
+        """``dΘ/dt`` with every term, stiff ones included (for analysis and tests)."""
+        ctx = self.context(signals)
+        y = sum(t(Theta, Phi, ctx) for t in self.terms)
+        r = self.gamma_apply(y)
+        if self.dead_zone is not None:
+            r = self.dead_zone(ctx) * r
+        if self.projection is not None:
+            r = self.projection(Theta, r, self.gamma_apply)
+        return r
+
+    def exact_update(self, Theta: Tensor, Phi: Tensor, signals: Mapping[str, Tensor], dt: float) -> Tensor:
+        """Apply the exact flow of every stiff term over ``dt`` (with ``Φ`` frozen), then the projection's
+        :meth:`~Projection.post_step`."""
+        ctx = self.context(signals)
+        scale = self.dead_zone(ctx) if self.dead_zone is not None else None
+        for t in self.terms:
+            if t.stiff:
+                Theta = t.exact_flow(Theta, Phi, ctx, dt, self.gamma_apply, scale)
+        return self.post_step(Theta)
+
+    def post_step(self, Theta: Tensor) -> Tensor:
+        return self.projection.post_step(Theta) if self.projection is not None else Theta
+
+    def describe(self) -> dict:
+        d = {"Gamma": self.Gamma.tolist(), "terms": [t.describe() for t in self.terms]}
+        if self.projection is not None:
+            d["projection"] = type(self.projection).__name__
+        return d

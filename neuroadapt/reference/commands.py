@@ -1,0 +1,132 @@
+"""Reference commands ``r(t)``: callables returning ``(B, p)`` tensors.
+
+Each command's amplitude may be a scalar, a ``(p,)`` vector (one value per channel)
+or a ``(B, p)`` array (one per batch member); time ``t`` is a 0-d tensor, in seconds.
+"""
+from __future__ import annotations
+
+
+from typing import Sequence
+
+import torch
+
+from .._validate import as_tensor, positive
+from ..errors import ConfigError
+
+Tensor = torch.Tensor
+
+
+class Command:
+    """Base class: ``__call__(t) -> (B or 1, p)``; subclass and implement :meth:`value`."""
+
+    def __init__(self, amplitude=1.0, channels: int = 1):
+        a = as_tensor(amplitude, "reference.amplitude")
+        if a.ndim == 0:
+            a = a.expand(channels).clone()
+        if a.ndim == 1:
+            a = a.reshape(1, -1)
+        self.amplitude = a
+        self.channels = a.shape[-1]
+
+    def value(self, t: Tensor) -> Tensor:  # scalar waveform, unit amplitude
+        raise NotImplementedError
+
+    def __call__(self, t: Tensor) -> Tensor:
+        a = self.amplitude.to(dtype=t.dtype, device=t.device)
+        return a * self.value(t)
+
+    def describe(self) -> dict:
+        return {k: (v.tolist() if isinstance(v, Tensor) else v) for k, v in vars(self).items()}
+
+
+class Step(Command):
+    """``r = A`` for ``t >= t0``, else 0."""
+
+    def __init__(self, amplitude=1.0, t0: float = 0.0, channels: int = 1):
+        super().__init__(amplitude, channels)
+        self.t0 = float(t0)
+
+    def value(self, t):
+        return (t >= self.t0).to(t.dtype)
+
+
+class FilteredStep(Command):
+    """Step through a first-order filter of time constant ``tau``: ``A (1 − e^{−(t−t0)/τ})``."""
+
+    def __init__(self, amplitude=1.0, tau: float = 1.0, t0: float = 0.0, channels: int = 1):
+        super().__init__(amplitude, channels)
+        self.tau = positive(tau, "reference.tau")
+        self.t0 = float(t0)
+
+    def value(self, t):
+        s = torch.clamp(t - self.t0, min=0.0)
+        return -torch.expm1(-s / self.tau)
+
+
+class Sine(Command):
+    """``A sin(ω t + φ)``."""
+
+    def __init__(self, amplitude=1.0, omega: float = 1.0, phase: float = 0.0, channels: int = 1):
+        super().__init__(amplitude, channels)
+        self.omega = float(omega)
+        self.phase = float(phase)
+
+    def value(self, t):
+        return torch.sin(self.omega * t + self.phase)
+
+
+class SumOfSines(Command):
+    """``Σ_i a_i sin(ω_i t + φ_i)`` (times the overall amplitude)."""
+
+    def __init__(self, amplitudes: Sequence[float], omegas: Sequence[float], phases: Sequence[float] | None = None,
+                 amplitude=1.0, channels: int = 1):
+        super().__init__(amplitude, channels)
+        if len(amplitudes) != len(omegas):
+            raise ConfigError("reference.omegas", f"needs one entry per amplitude ({len(amplitudes)}), got {len(omegas)}")
+        phases = [0.0] * len(omegas) if phases is None else list(phases)
+        if len(phases) != len(omegas):
+            raise ConfigError("reference.phases", f"needs {len(omegas)} entries, got {len(phases)}")
+        self.amplitudes = [float(a) for a in amplitudes]
+        self.omegas = [float(w) for w in omegas]
+        self.phases = [float(p) for p in phases]
+
+    def value(self, t):
+        out = torch.zeros_like(t)
+        for a, w, p in zip(self.amplitudes, self.omegas, self.phases):
+            out = out + a * torch.sin(w * t + p)
+        return out
+
+
+class Doublet(Command):
+    """``+A`` on ``[t0, t0 + width)``, ``−A`` on ``[t0 + width, t0 + 2 width)``, 0 elsewhere."""
+
+    def __init__(self, amplitude=1.0, t0: float = 1.0, width: float = 1.0, channels: int = 1):
+        super().__init__(amplitude, channels)
+        self.t0 = float(t0)
+        self.width = positive(width, "reference.width")
+
+    def value(self, t):
+        a = ((t >= self.t0) & (t < self.t0 + self.width)).to(t.dtype)
+        b = ((t >= self.t0 + self.width) & (t < self.t0 + 2 * self.width)).to(t.dtype)
+        return a - b
+
+
+class SquareWave(Command):
+    """Square wave of ``period`` seconds between ``+A`` and ``−A``, starting at ``+A``."""
+
+    def __init__(self, amplitude=1.0, period: float = 10.0, channels: int = 1):
+        super().__init__(amplitude, channels)
+        self.period = positive(period, "reference.period")
+
+    def value(self, t):
+        phase = torch.remainder(t, self.period)
+        return torch.where(phase < 0.5 * self.period, torch.ones_like(t), -torch.ones_like(t))
+
+
+class Constant(Command):
+    """``r = A`` at all times."""
+
+    def value(self, t):
+        return torch.ones_like(t)
+
+
