@@ -7,6 +7,7 @@ import torch
 
 from .._validate import as_tensor
 from ..errors import ConfigError
+from ..registry import register
 from .base import Approximator
 
 
@@ -70,6 +71,7 @@ class GaussianRBF(Approximator):
         return phi
 
 
+@register("network", "known_regressor")
 class KnownRegressor(Approximator):
     """Features given by a user function ``φ(x)`` (the structured, "known-regressor" case).
 
@@ -95,6 +97,7 @@ class KnownRegressor(Approximator):
         return phi
 
 
+@register("network", "plant_regressor")
 class PlantRegressor(KnownRegressor):
     """The exact regressor of a :class:`~neuroadapt.plants.MatchedUncertaintyPlant` (ideal parametrisation)."""
 
@@ -103,3 +106,15 @@ class PlantRegressor(KnownRegressor):
             raise ConfigError("network.type", f"plant {type(plant).__name__} has no regressor() to reuse")
         k = plant.W_true.shape[-2]
         super().__init__(plant.regressor, plant.n_states, k)
+
+
+@register("network", "rbf")
+def rbf(centres=None, low=None, high=None, n=None, width=1.0, bias: bool = True) -> GaussianRBF:
+    """Gaussian RBF network from explicit ``centres`` (M, n) or a grid ``low``/``high``/``n`` per input."""
+    if centres is not None:
+        if low is not None or high is not None or n is not None:
+            raise ConfigError("network.centres", "give either centres or a grid (low, high, n), not both")
+        return GaussianRBF(centres, width, bias)
+    if low is None or high is None or n is None:
+        raise ConfigError("network", "rbf needs 'centres' or all of 'low', 'high', 'n'")
+    return GaussianRBF.grid(low, high, n, width, bias)

@@ -10,6 +10,7 @@ import torch
 from .._validate import as_tensor, check_hurwitz, check_pd, nonneg
 from ..errors import BuildError, ConfigError
 from ..sim.block import StateDecl
+from ..registry import register
 from .base import Controller
 
 Tensor = torch.Tensor
@@ -53,6 +54,7 @@ def lqr(A, B, Q, R) -> Tuple[Tensor, Tensor]:
     return torch.as_tensor(K), torch.as_tensor(0.5 * (P + P.T))
 
 
+@register("controller", "lqr")
 class LQRController(Controller):
     """``u = −K x + N r``; ``K`` given or designed by :func:`lqr` from the plant's nominal model.
 
@@ -96,6 +98,7 @@ class LQRController(Controller):
         return out
 
 
+@register("controller", "pid")
 class PID(Controller):
     """PID on one output: ``u = Kp ε + Ki ∫ε + Kd·N s/(s+N) ε`` with ``ε = r − y[output]``.
 

@@ -8,10 +8,12 @@ from ..approximators.base import Approximator
 from ..errors import BuildError, ConfigError
 from ..laws.base import AdaptiveLaw
 from ..sim.block import StateDecl
+from ..registry import register
 from .base import Controller
 from .linear import lyapunov_P, model_matching_gains
 
 
+@register("controller", "mrac")
 class MRAC(Controller):
     """Direct MRAC: ``u = −K_x x + K_r r − Θᵀ φ(x)``, ``dΘ/dt = law(Θ, φ, e)``, ``e = x − x_m``.
 

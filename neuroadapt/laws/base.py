@@ -9,8 +9,15 @@ features ``Φ`` (``(B, m)``) and a *context* the controller provides::
 * ``Γ`` belongs to the law and scales every term (scalar, one scalar per batch member,
   an ``(m, m)`` positive definite matrix, or one per member);
 * ``dz`` is an optional dead zone on the error, ``Proj`` an optional projection;
-* a term marked *stiff* (OCM's damping at very large Γ) may be integrated exactly
-  instead, by :meth:`AdaptiveLaw.exact_update` (Lie splitting).
+* with ``exact=True`` (or an OCM term built with ``exact=True``) the terms that act
+  along ``ΓΦ`` — gradient, OCM, output weighting, all of the form ``Φ (c + ΦᵀΘ N)`` —
+  are integrated by :meth:`AdaptiveLaw.exact_update` instead of the explicit integrator:
+  with ``e`` and ``Φ`` frozen over a step the scalar product ``w = ΦᵀΘ`` obeys the linear
+  ODE ``dw/dt = s (c + w N)``, ``s = ΦᵀΓΦ``, solved exactly (exponential Euler).  This is
+  the update of nguyen_ocm.md §2.5, ``θ_{k+1} = e^{−λΔt} θ_k + (1 − e^{−λΔt}) θ_target``,
+  for any Γ and any number of outputs.  It keeps the equilibrium of the law exactly and is
+  stable for any ``λΔt``, where explicit RK4 needs ``λΔt < 2.78`` (OCM at very large Γ).
+  Other terms (σ, e-modification) stay explicit.
 
 Sign convention
 ---------------
@@ -60,6 +67,8 @@ class LawTerm:
 
     requires: Sequence[str] = ()
     stiff: bool = False
+    #: True for terms of the form ``Φ (c + ΦᵀΘ N)`` (see :meth:`phi_row`), which the exact update integrates.
+    phi_direction: bool = False
 
     def bind(self, const: Mapping[str, Tensor], m: int, p: int) -> None:
         """Precompute from the constant context (called once)."""
@@ -67,8 +76,10 @@ class LawTerm:
     def __call__(self, Theta: Tensor, Phi: Tensor, ctx: Mapping[str, Tensor]) -> Tensor:
         raise NotImplementedError
 
-    def exact_flow(self, Theta: Tensor, Phi: Tensor, ctx, dt: float, gamma_apply, scale: Tensor) -> Tensor:
-        raise NotImplementedError(f"{type(self).__name__} has no exact update")
+    def phi_row(self, ctx, p: int):
+        """For ``phi_direction`` terms: ``(c, N)`` with ``y = Φ (c + ΦᵀΘ N)``; ``c`` (B, p) or None,
+        ``N`` (p, p) / (B, p, p) or None."""
+        raise NotImplementedError(f"{type(self).__name__} is not of the form Φ (c + ΦᵀΘ N)")
 
     def describe(self) -> dict:
         return {"type": getattr(self, "type_name", type(self).__name__)}
@@ -128,10 +139,13 @@ class AdaptiveLaw:
     terms : sequence of LawTerm
     projection : Projection, optional
     dead_zone : DeadZone, optional
+    exact : bool
+        Integrate the terms along ``ΓΦ`` exactly (see the module docstring); also switched on by
+        any term built with ``exact=True``.
     """
 
     def __init__(self, Gamma, terms: Iterable[LawTerm], projection: Optional[Projection] = None,
-                 dead_zone: Optional[DeadZone] = None):
+                 dead_zone: Optional[DeadZone] = None, exact: bool = False):
         self.terms = list(terms)
         if not self.terms:
             raise ConfigError("law.terms", "needs at least one term (for example [{type: gradient}])")
@@ -153,6 +167,9 @@ class AdaptiveLaw:
         else:
             raise ConfigError("law.Gamma", f"expected a scalar, (B,), (m, m) or (B, m, m), got shape {tuple(G.shape)}")
         self.Gamma = G
+        self.exact = bool(exact) or any(t.stiff for t in self.terms)
+        if self.exact and not any(t.phi_direction for t in self.terms):
+            raise ConfigError("law.exact", "exact integration needs a term along ΓΦ (gradient, ocm, output_weighting)")
         self.projection = projection
         self.dead_zone = dead_zone
         self.const: Dict[str, Tensor] = {}
@@ -197,7 +214,8 @@ class AdaptiveLaw:
 
     @property
     def has_stiff(self) -> bool:
-        return any(t.stiff for t in self.terms)
+        """True when part of the law is integrated by :meth:`exact_update`."""
+        return self.exact
 
     # ---------------------------------------------------------------- Γ
     def gamma_apply(self, Y: Tensor) -> Tensor:
@@ -227,7 +245,7 @@ class AdaptiveLaw:
         ctx = self.context(signals)
         y = None
         for t in self.terms:
-            if t.stiff:
+            if self.exact and t.phi_direction:
                 continue
             v = t(Theta, Phi, ctx)
             y = v if y is None else y + v
@@ -252,13 +270,47 @@ class AdaptiveLaw:
         return r
 
     def exact_update(self, Theta: Tensor, Phi: Tensor, signals: Mapping[str, Tensor], dt: float) -> Tensor:
-        """Apply the exact flow of every stiff term over ``dt`` (with ``Φ`` frozen), then the projection's
-        :meth:`~Projection.post_step`."""
+        """Integrate the terms along ``ΓΦ`` exactly over ``dt`` with ``e`` and ``Φ`` frozen, then apply the
+        projection's :meth:`~Projection.post_step`.
+
+        With ``y = Φ (c + wN)``, ``w = ΦᵀΘ`` (B, p) and ``s = ΦᵀΓΦ``:
+        ``dw/dt = s (c + w N)``, so ``ΔΘ = ΓΦ · (c + wN) Δt φ₁(s N Δt)``, ``φ₁(Z) = Z⁻¹(e^Z − I)``.
+        No division by ``s``: ``Φ = 0`` gives ``ΔΘ = 0``.
+        """
         ctx = self.context(signals)
-        scale = self.dead_zone(ctx) if self.dead_zone is not None else None
+        B, m, p = Theta.shape
+        c = torch.zeros(B, p, dtype=Theta.dtype, device=Theta.device)
+        N = torch.zeros(1, p, p, dtype=Theta.dtype, device=Theta.device)
         for t in self.terms:
-            if t.stiff:
-                Theta = t.exact_flow(Theta, Phi, ctx, dt, self.gamma_apply, scale)
+            if t.phi_direction:
+                ci, Ni = t.phi_row(ctx, p)
+                if ci is not None:
+                    c = c + ci
+                if Ni is not None:
+                    N = N + (Ni if Ni.ndim == 3 else Ni.unsqueeze(0)).to(Theta.dtype)
+        GPhi = self.gamma_apply(Phi.unsqueeze(2)).squeeze(2)  # (B, m)
+        s = (Phi * GPhi).sum(1)
+        if self.dead_zone is not None:
+            s_eff = s * self.dead_zone(ctx).reshape(-1)
+        else:
+            s_eff = s
+        w = torch.einsum("bm,bmp->bp", Phi, Theta)
+        rowrate = c + torch.einsum("bp,bpq->bq", w, N.expand(B, p, p))  # (B, p)
+        Z = s_eff.reshape(-1, 1, 1) * N * dt  # (B, p, p)
+        if p == 1:
+            z = Z.reshape(-1)
+            small = z.abs() < 1e-8
+            phi1 = torch.where(small, 1.0 + 0.5 * z, torch.expm1(z) / torch.where(small, torch.ones_like(z), z))
+            inc = rowrate * (dt * phi1).unsqueeze(1)
+        else:
+            eye = torch.eye(p, dtype=Theta.dtype, device=Theta.device).expand(B, p, p)
+            top = torch.cat([Z, eye], dim=2)
+            aug = torch.cat([top, torch.zeros_like(top)], dim=1)
+            phi1 = torch.linalg.matrix_exp(aug)[:, :p, p:]  # φ₁(Z)
+            inc = dt * torch.einsum("bp,bpq->bq", rowrate, phi1)
+        if self.dead_zone is not None:
+            inc = inc * self.dead_zone(ctx).reshape(-1, 1)
+        Theta = Theta + GPhi.unsqueeze(2) * inc.unsqueeze(1)
         return self.post_step(Theta)
 
     def post_step(self, Theta: Tensor) -> Tensor:

@@ -10,9 +10,11 @@ import torch
 
 from .._validate import as_tensor, positive
 from ..errors import ConfigError
+from ..registry import register
 from .base import Projection
 
 
+@register("projection", "norm_ball")
 class NormBallProjection(Projection):
     """Smooth projection onto ``‖θ_j‖ ≤ radius`` (Lavretsky & Wise, *Robust and Adaptive Control*, §11.4).
 
@@ -55,6 +57,7 @@ class NormBallProjection(Projection):
         return (torch.linalg.vector_norm(Theta, dim=1) <= self.radius * (1 + tol)).all(-1)
 
 
+@register("projection", "box")
 class BoxProjection(Projection):
     """Projection onto the box ``low ≤ Θ ≤ high`` (element-wise; needs a scalar or diagonal Γ).
 

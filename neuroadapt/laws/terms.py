@@ -11,6 +11,7 @@ import torch
 
 from .._validate import as_tensor, check_pd
 from ..errors import ConfigError
+from ..registry import register
 from .base import LawTerm, per_member
 
 
@@ -19,6 +20,7 @@ def _outer(Phi, row):
     return Phi.unsqueeze(2) * row.unsqueeze(1)
 
 
+@register("law_term", "gradient")
 class Gradient(LawTerm):
     """Standard MRAC gradient term: ``y = Φ eᵀ P B``.
 
@@ -29,11 +31,16 @@ class Gradient(LawTerm):
 
     type_name = "gradient"
     requires = ("e", "P", "B")
+    phi_direction = True
 
     def __call__(self, Theta, Phi, ctx):
         return _outer(Phi, ctx["ePB"])
 
+    def phi_row(self, ctx, p):
+        return ctx["ePB"], None
 
+
+@register("law_term", "sigma")
 class SigmaModification(LawTerm):
     """σ-modification (Ioannou & Kokotović 1983; Nguyen 2008 Table 1): ``y = −σ Θ``.
 
@@ -55,6 +62,7 @@ class SigmaModification(LawTerm):
         return {"type": "sigma", "sigma": self.sigma.reshape(-1).tolist()}
 
 
+@register("law_term", "emod")
 class EModification(LawTerm):
     """e-modification (Narendra & Annaswamy 1987; Nguyen 2008 Table 1): ``y = −μ ‖eᵀPB‖ Θ``.
 
@@ -78,6 +86,7 @@ class EModification(LawTerm):
         return {"type": "emod", "mu": self.mu.reshape(-1).tolist()}
 
 
+@register("law_term", "ocm")
 class OptimalControlModification(LawTerm):
     """Optimal control modification, Nguyen, Krishnakumar & Boskovic (2008), eq. (16)/(33).
 
@@ -94,10 +103,13 @@ class OptimalControlModification(LawTerm):
     nu : float or (B,)
         Weight ν ≥ 0; ν = 0 is standard MRAC.
     exact : bool
-        Integrate this term exactly (``stiff``): with Φ frozen over a step, ``w = ΦᵀΘ`` obeys
-        ``dw/dt = ν s w M`` with ``s = ΦᵀΓΦ``, so ``w(Δt) = w expm(ν s M Δt)`` and Θ moves along
-        ``ΓΦ`` only (nguyen_ocm.md §2.5).  Use it when ``ν s |M| Δt`` approaches RK4's limit 2.78.
+        Make the law integrate its terms along ``ΓΦ`` (this one, the gradient, output weighting)
+        exactly, with ``e`` and ``Φ`` frozen over a step (nguyen_ocm.md §2.5; see
+        :class:`~neuroadapt.laws.AdaptiveLaw`).  Use it when the damping rate
+        ``λ = ν ΦᵀΓΦ |M|`` times ``Δt`` approaches RK4's stability limit 2.78.
     """
+
+    phi_direction = True
 
     type_name = "ocm"
     requires = ("P", "B", "A_c")
@@ -114,34 +126,15 @@ class OptimalControlModification(LawTerm):
         w = torch.einsum("bm,bmp->bp", Phi, Theta)  # ΦᵀΘ  (B, p)
         return self.nu.to(Theta.dtype) * _outer(Phi, w @ self.M.to(Theta.dtype))
 
-    def exact_flow(self, Theta, Phi, ctx, dt, gamma_apply, scale):
-        GPhi = gamma_apply(Phi.unsqueeze(2)).squeeze(2)  # (B, m)
-        s = (Phi * GPhi).sum(1)  # ΦᵀΓΦ (B,)
-        nu = self.nu.reshape(-1).to(Theta.dtype)
-        if scale is not None:
-            nu = nu * scale.reshape(-1)
-        w = torch.einsum("bm,bmp->bp", Phi, Theta)
-        M = self.M.to(Theta.dtype)
-        if M.shape == (1, 1):
-            lam = nu * M[0, 0] * dt  # rate per unit s
-            x = lam * s
-            # (exp(x) − 1) / s  computed stably as lam · expm1(x)/x
-            ratio = torch.where(x.abs() > 1e-12, torch.expm1(x) / torch.where(x == 0, torch.ones_like(x), x),
-                                torch.ones_like(x))
-            dw_over_s = w * (lam * ratio).unsqueeze(1)
-        else:
-            K = (nu * s).reshape(-1, 1, 1) * M * dt
-            E = torch.linalg.matrix_exp(K)
-            dw = torch.einsum("bp,bpq->bq", w, E) - w
-            first = w @ (M * dt) * nu.reshape(-1, 1)
-            safe = torch.where(s > 1e-300, s, torch.ones_like(s)).unsqueeze(1)
-            dw_over_s = torch.where((s > 1e-12).unsqueeze(1), dw / safe, first)
-        return Theta + GPhi.unsqueeze(2) * dw_over_s.unsqueeze(1)
+    def phi_row(self, ctx, p):
+        nu = self.nu.reshape(-1, 1, 1)
+        return None, nu * self.M.unsqueeze(0)
 
     def describe(self):
         return {"type": "ocm", "nu": self.nu.reshape(-1).tolist(), "exact": self.stiff}
 
 
+@register("law_term", "output_weighting")
 class OutputWeighting(LawTerm):
     """Penalty on the adaptive signal, Nguyen 2008 eqs. (35)–(36): ``y = −Φ (ΦᵀΘ) R``.
 
@@ -155,6 +148,7 @@ class OutputWeighting(LawTerm):
     """
 
     type_name = "output_weighting"
+    phi_direction = True
 
     def __init__(self, R):
         R = as_tensor(R, "law.terms.R")
@@ -174,6 +168,9 @@ class OutputWeighting(LawTerm):
     def __call__(self, Theta, Phi, ctx):
         w = torch.einsum("bm,bmp->bp", Phi, Theta)
         return -_outer(Phi, w @ self.R.to(Theta.dtype))
+
+    def phi_row(self, ctx, p):
+        return None, -self.R
 
     def describe(self):
         return {"type": "output_weighting", "R": self.R.tolist()}

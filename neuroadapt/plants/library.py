@@ -5,9 +5,11 @@ import torch
 
 from .._validate import as_tensor, nonneg, positive
 from ..errors import ConfigError
+from ..registry import register
 from .base import MatchedUncertaintyPlant, Plant
 
 
+@register("plant", "linear")
 class LinearPlant(Plant):
     """Linear state space ``dx/dt = A x + B u``, ``y = C x + D u`` (D applied only to the output).
 
@@ -46,6 +48,7 @@ class LinearPlant(Plant):
         return self.A.clone(), self.B.clone()
 
 
+@register("plant", "wing_rock")
 class WingRock(MatchedUncertaintyPlant):
     """Wing rock roll dynamics: ``x1' = x2``, ``x2' = u + Δ(x)``.
 
@@ -68,6 +71,7 @@ class WingRock(MatchedUncertaintyPlant):
         return torch.stack([torch.ones_like(x1), x1, x2, x1.abs() * x2, x2.abs() * x2, x1 ** 3], dim=1)
 
 
+@register("plant", "scalar_uncertain")
 class ScalarUncertain(MatchedUncertaintyPlant):
     """Nguyen's scalar benchmark E1 (nguyen_ocm.md §7.1): ``dx/dt = a x + b (u + θ* x)``.
 
@@ -88,6 +92,7 @@ class ScalarUncertain(MatchedUncertaintyPlant):
         return x[:, :1]
 
 
+@register("plant", "stribeck_mass")
 class StribeckMass(Plant):
     """Unit mass with Stribeck friction (annaswamy_nlp_minmax.md §4.1, eq. 9.65).
 
@@ -123,6 +128,7 @@ class StribeckMass(Plant):
         return A, torch.tensor([[0.0], [1.0]], dtype=torch.float64)
 
 
+@register("plant", "damped_pendulum")
 class DampedPendulum(Plant):
     """Damped pendulum ``θ'' = −(g/l) sin θ − c/(m l²) θ' + u/(m l²)``; states [θ (rad), θ' (rad/s)], input torque (N·m)."""
 

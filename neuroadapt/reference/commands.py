@@ -12,6 +12,7 @@ import torch
 
 from .._validate import as_tensor, positive
 from ..errors import ConfigError
+from ..registry import register
 
 Tensor = torch.Tensor
 
@@ -39,6 +40,7 @@ class Command:
         return {k: (v.tolist() if isinstance(v, Tensor) else v) for k, v in vars(self).items()}
 
 
+@register("reference", "step")
 class Step(Command):
     """``r = A`` for ``t >= t0``, else 0."""
 
@@ -50,6 +52,7 @@ class Step(Command):
         return (t >= self.t0).to(t.dtype)
 
 
+@register("reference", "filtered_step")
 class FilteredStep(Command):
     """Step through a first-order filter of time constant ``tau``: ``A (1 − e^{−(t−t0)/τ})``."""
 
@@ -63,6 +66,7 @@ class FilteredStep(Command):
         return -torch.expm1(-s / self.tau)
 
 
+@register("reference", "sine")
 class Sine(Command):
     """``A sin(ω t + φ)``."""
 
@@ -75,6 +79,7 @@ class Sine(Command):
         return torch.sin(self.omega * t + self.phase)
 
 
+@register("reference", "sum_of_sines")
 class SumOfSines(Command):
     """``Σ_i a_i sin(ω_i t + φ_i)`` (times the overall amplitude)."""
 
@@ -97,6 +102,7 @@ class SumOfSines(Command):
         return out
 
 
+@register("reference", "doublet")
 class Doublet(Command):
     """``+A`` on ``[t0, t0 + width)``, ``−A`` on ``[t0 + width, t0 + 2 width)``, 0 elsewhere."""
 
@@ -111,6 +117,7 @@ class Doublet(Command):
         return a - b
 
 
+@register("reference", "square")
 class SquareWave(Command):
     """Square wave of ``period`` seconds between ``+A`` and ``−A``, starting at ``+A``."""
 
@@ -123,6 +130,7 @@ class SquareWave(Command):
         return torch.where(phase < 0.5 * self.period, torch.ones_like(t), -torch.ones_like(t))
 
 
+@register("reference", "constant")
 class Constant(Command):
     """``r = A`` at all times."""
 

@@ -7,9 +7,11 @@ import torch
 
 from .._validate import as_tensor, check_hurwitz, positive
 from ..errors import BuildError, ConfigError
+from ..registry import register
 from ..sim.block import Block, StateDecl
 
 
+@register("ref_model", "linear")
 class ReferenceModel(Block):
     """Linear reference model (Nguyen 2008 eq. 5): ``dx_m/dt = A_m x_m + B_m r``.
 
@@ -71,3 +73,15 @@ class ReferenceModel(Block):
         return {"x_m": s["x_m"] @ self.A_m.T + r @ self.B_m.T}
 
 
+
+
+@register("ref_model", "second_order")
+def second_order(omega_n: float = 1.0, zeta: float = 0.707, x_m0=None) -> ReferenceModel:
+    """Second-order model from natural frequency ω_n (rad/s) and damping ζ (see :meth:`ReferenceModel.second_order`)."""
+    return ReferenceModel.second_order(omega_n, zeta, x_m0)
+
+
+@register("ref_model", "first_order")
+def first_order(a_m: float = -1.0, b_m: float = 1.0, x_m0=None) -> ReferenceModel:
+    """Scalar model ``dx_m/dt = a_m x_m + b_m r``."""
+    return ReferenceModel.first_order(a_m, b_m, x_m0)
