@@ -161,7 +161,9 @@ class FuzzyBasis(Approximator):
                 w = getattr(self, f"w_{j}").to(x.dtype)
                 lj = -0.5 * ((x[:, i:i + 1] - c) / w) ** 2
                 logf = lj if logf is None else (logf.unsqueeze(-1) + lj.unsqueeze(1)).reshape(B, -1)
-            return torch.softmax(logf, dim=1)
+            # softmax written out: torch.softmax on tiny tensors pays for its thread pool (ms on a busy machine)
+            ef = torch.exp(logf - logf.amax(1, keepdim=True))
+            return ef / ef.sum(1, keepdim=True)
         f = self.firing(x)
         return f / f.sum(1, keepdim=True)
 

@@ -101,8 +101,9 @@ class TwoLayerLaw:
     ----------
     Gamma_W : float, (B,), (m, m) or (B, m, m)
         Outer-layer gain ``Γ_W`` (Lewis's ``F``; Hoseini's ``γ_w``).
-    Gamma_V : float, (B,), (a, a), or a sequence of those (one per hidden layer)
-        Hidden-layer gain ``Γ_V`` (Lewis's ``G``; Hoseini's ``γ_V``).
+    Gamma_V : float, (B,), (a_1, a_1) or (B, a_1, a_1)
+        Hidden-layer gain ``Γ_V`` (Lewis's ``G``; Hoseini's ``γ_V``) of the first hidden layer, and of
+        the second unless ``Gamma_V2`` is given.
     sigma_W, sigma_V : float or (B,)
         σ-modification leakages (Hoseini's ``k_w``, ``k_V``); ``sigma_V`` defaults to ``sigma_W``.
     mu_W, mu_V : float or (B,)
@@ -114,14 +115,15 @@ class TwoLayerLaw:
         Name of the error signal ``ρ`` in the controller's context.  ``"ePB"`` (default) is
         ``BᵀPe`` computed from ``e`` and the constants ``P``, ``B``; any other name is read as a
         ``(B, p)`` signal the controller provides (for example ``"rho"`` in Hoseini's scheme).
+    Gamma_V2 : optional
+        Gain of the second hidden layer's weights ``V_2`` (``(a_2, a_2)`` for a matrix).
     """
 
     def __init__(self, Gamma_W, Gamma_V, sigma_W=0.0, sigma_V=None, mu_W=0.0, mu_V=None,
-                 correction: bool = True, rho: str = "ePB"):
+                 correction: bool = True, rho: str = "ePB", Gamma_V2=None):
         self.Gamma_W = Gain(Gamma_W, "law.Gamma_W")
-        gv = Gamma_V if isinstance(Gamma_V, (list, tuple)) else [Gamma_V]
-        self._Gamma_V_spec = gv
-        self.Gamma_V: List[Gain] = [Gain(g, f"law.Gamma_V[{i}]") for i, g in enumerate(gv)]
+        self._Gamma_V_spec = [Gamma_V, Gamma_V if Gamma_V2 is None else Gamma_V2]
+        self.Gamma_V: List[Gain] = [Gain(Gamma_V, "law.Gamma_V")]
         self.sigma_W = per_member(sigma_W, "law.sigma_W")
         self.sigma_V = self.sigma_W if sigma_V is None else per_member(sigma_V, "law.sigma_V")
         self.mu_W = per_member(mu_W, "law.mu_W")
@@ -152,10 +154,11 @@ class TwoLayerLaw:
             raise BuildError(f"law (TwoLayerLaw, rho={self.rho_name!r}) needs {missing} but {owner} provides only "
                              f"{sorted(have)}")
         L = len(layer_shapes)
-        if len(self.Gamma_V) == 1 and L > 1:
-            self.Gamma_V = [Gain(self._Gamma_V_spec[0], f"law.Gamma_V[{i}]") for i in range(L)]
-        if len(self.Gamma_V) != L:
-            raise ConfigError("law.Gamma_V", f"{len(self.Gamma_V)} gains given for {L} hidden layer(s)")
+        if L not in (1, 2):
+            raise ConfigError("network.hidden", f"TwoLayerLaw handles one or two hidden layers, got {L}")
+        self.Gamma_V = [Gain(self._Gamma_V_spec[0], "law.Gamma_V")]
+        if L == 2:
+            self.Gamma_V.append(Gain(self._Gamma_V_spec[1], "law.Gamma_V2"))
         self.Gamma_W.check_rows(m)
         for g, (a, _h) in zip(self.Gamma_V, layer_shapes):
             g.check_rows(a)
