@@ -1,0 +1,347 @@
+"""Run a config into an output directory, atomically; the built-in demo.
+
+:func:`run_to_dir` is what ``neuroadapt run CONFIG --out DIR`` does:
+
+1. resolve and build the config (a bad config fails here, before anything is created);
+2. simulate (nothing is on disk yet, so a run killed now leaves nothing behind);
+3. write ``config.yaml`` (resolved), ``trajectory.npz``, ``metrics.json`` and ``run.png``
+   into a hidden temporary directory beside ``DIR`` (``.DIR.partial-<pid>-<n>``);
+4. rename it to ``DIR`` with :func:`os.replace`.
+
+A run that fails in step 3 removes its temporary directory; one killed (SIGKILL) during
+step 3 leaves only the hidden ``.DIR.partial-<pid>-…`` directory, which the next run into the
+same ``DIR`` removes once process ``<pid>`` is gone.  ``DIR`` itself is either absent or complete.
+"""
+from __future__ import annotations
+
+import contextlib
+import itertools
+import json
+import math
+import os
+import shutil
+import sys
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Callable, Dict, Iterator, List, Optional, Sequence
+
+import numpy as np
+
+from .config import core as _cfg
+from .errors import ConfigError
+
+#: Files every run directory holds.
+RUN_FILES = ("config.yaml", "trajectory.npz", "metrics.json", "run.png")
+
+_counter = itertools.count()
+
+
+@dataclass
+class RunOutput:
+    """What :func:`run_to_dir` / :func:`run_demo` produced."""
+
+    out_dir: Optional[str]
+    config: dict
+    metrics: dict
+    result: object
+    files: Dict[str, str] = field(default_factory=dict)
+    wall_time: float = 0.0
+
+
+# ---------------------------------------------------------------------------- metrics
+def jsonable(obj):
+    """``obj`` with numpy types as Python ones and NaN/inf as ``None`` (strict JSON)."""
+    if isinstance(obj, dict):
+        return {str(k): jsonable(v) for k, v in obj.items()}
+    if isinstance(obj, (list, tuple)):
+        return [jsonable(v) for v in obj]
+    if isinstance(obj, np.ndarray):
+        return jsonable(obj.tolist())
+    if isinstance(obj, np.generic):
+        return jsonable(obj.item())
+    if isinstance(obj, float) and not math.isfinite(obj):
+        return None
+    return obj
+
+
+def metrics_document(metrics: dict, result, cfg: dict) -> dict:
+    """The content of ``metrics.json``: every metric (one value per member) plus an ``info`` block."""
+    from . import __version__
+
+    doc = jsonable(metrics)
+    doc["info"] = jsonable({
+        "batch": int(cfg["sim"]["batch"]),
+        "n_steps": int(result.info.get("n_steps", 0)),
+        "wall_time_s": float(result.wall_time),
+        "steps_per_s": float(result.info.get("steps_per_s", 0.0)),
+        "hf_cutoff_rad_s": float(cfg["sim"]["hf_cutoff"]),
+        "final_window": float(cfg["sim"]["final_window"]),
+        "neuroadapt_version": __version__,
+    })
+    return doc
+
+
+# ---------------------------------------------------------------------------- atomic directory
+def _pid_alive(pid: int) -> bool:
+    if pid == os.getpid():
+        return True
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:
+        return True
+    return True
+
+
+def _clean_stale(parent: Path, name: str) -> None:
+    """Remove ``.NAME.partial-<pid>-*`` / ``.NAME.old-<pid>-*`` left by killed runs."""
+    for p in parent.glob(f".{name}.*-*-*"):
+        kind, _, rest = p.name[len(name) + 2:].partition("-")
+        if kind not in ("partial", "old"):
+            continue
+        try:
+            pid = int(rest.split("-")[0])
+        except ValueError:
+            continue
+        if not _pid_alive(pid):
+            shutil.rmtree(p, ignore_errors=True)
+
+
+def check_out_dir(out_dir, overwrite: bool = False, marker: Sequence[str] = ()) -> Path:
+    """Raise :class:`ConfigError` (field ``--out``) unless ``out_dir`` can be (re)written.
+
+    ``marker``: with ``overwrite``, the existing directory must be empty or hold these files
+    (so that a demo never replaces a directory it did not write).
+    """
+    out = Path(os.path.abspath(out_dir))
+    if out.exists():
+        if not out.is_dir():
+            raise ConfigError("--out", f"{out_dir} exists and is not a directory")
+        if not overwrite:
+            raise ConfigError("--out", f"{out_dir} already exists; choose another directory or pass --overwrite")
+        if marker and any(out.iterdir()) and not all((out / m).exists() for m in marker):
+            raise ConfigError("--out", f"{out_dir} exists and does not look like an output of this command "
+                                       f"(no {', '.join(marker)}); not replacing it")
+    return out
+
+
+@contextlib.contextmanager
+def atomic_dir(out_dir, overwrite: bool = False) -> Iterator[Path]:
+    """Context manager yielding a temporary directory that becomes ``out_dir`` on success.
+
+    On an exception the temporary directory is removed and ``out_dir`` is left as it was.
+    """
+    out = Path(os.path.abspath(out_dir))
+    parent = out.parent
+    parent.mkdir(parents=True, exist_ok=True)
+    _clean_stale(parent, out.name)
+    tmp = parent / f".{out.name}.partial-{os.getpid()}-{next(_counter)}"
+    tmp.mkdir()
+    try:
+        yield tmp
+        for f in tmp.iterdir():  # flush file contents before the rename makes them visible
+            with open(f, "rb") as fh:
+                os.fsync(fh.fileno())
+        if out.exists():
+            if not overwrite:
+                raise ConfigError("--out", f"{out_dir} appeared while the run was going; not replacing it")
+            old = parent / f".{out.name}.old-{os.getpid()}-{next(_counter)}"
+            os.replace(out, old)
+            os.replace(tmp, out)
+            shutil.rmtree(old, ignore_errors=True)
+        else:
+            os.replace(tmp, out)
+    except BaseException:
+        shutil.rmtree(tmp, ignore_errors=True)
+        raise
+
+
+# ---------------------------------------------------------------------------- running
+def _auto_progress(progress: Optional[bool], n_member_steps: int) -> bool:
+    if progress is not None:
+        return bool(progress)
+    tty = sys.stdout.isatty() and sys.stderr.isatty()
+    return tty and n_member_steps >= 5000
+
+
+def execute(config, progress: Optional[bool] = None):
+    """Resolve, build and simulate a config.
+
+    Returns
+    -------
+    cfg : dict
+        Resolved config.
+    result : SimResult
+    metrics : dict
+        ``result.metrics(hf_cutoff=sim.hf_cutoff)``.
+    """
+    cfg = _cfg.resolve(config)
+    loop, kw = _cfg.build(cfg)
+    n_steps = int(round(kw["T"] / kw["dt"]))
+    result = loop.simulate(progress=_auto_progress(progress, n_steps), **kw)
+    metrics = result.metrics(**_cfg.metrics_kwargs(cfg))
+    return cfg, result, metrics
+
+
+def write_outputs(tmp: Path, cfg: dict, result, metrics: dict, figures: bool = True,
+                  labels: Optional[Sequence[str]] = None) -> Dict[str, str]:
+    """Write a run's files into ``tmp``; returns ``{file: name}``."""
+    files = {}
+    _cfg.dump(cfg, tmp / "config.yaml")
+    files["config"] = "config.yaml"
+    result.trajectory.save(str(tmp / "trajectory.npz"))
+    files["trajectory"] = "trajectory.npz"
+    doc = metrics_document(metrics, result, cfg)
+    with open(tmp / "metrics.json", "w", encoding="utf-8") as fh:
+        json.dump(doc, fh, indent=2, allow_nan=False)
+        fh.write("\n")
+    files["metrics"] = "metrics.json"
+    if figures:
+        from .viz import figures_for_run
+
+        for k, p in figures_for_run(cfg, result.trajectory, metrics, str(tmp), labels=labels).items():
+            files[k] = os.path.basename(p)
+    return files
+
+
+def run_to_dir(config, out_dir, overwrite: bool = False, figures: bool = True, progress: Optional[bool] = None,
+               log: Optional[Callable[[str], None]] = None) -> RunOutput:
+    """Run a config and write its outputs into ``out_dir`` atomically (see the module docstring).
+
+    Parameters
+    ----------
+    config : mapping or path
+    out_dir : path
+        Must not exist unless ``overwrite``.
+    figures : bool
+        Write ``run.png``.
+    progress : bool, optional
+        Progress bar; default: on for long runs when stdout and stderr are terminals.
+    log : callable, optional
+        Called with one-line status messages.
+    """
+    tic = time.perf_counter()
+    cfg = _cfg.resolve(config)
+    _cfg.build(cfg)  # every config error surfaces before anything is simulated or created
+    check_out_dir(out_dir, overwrite)
+    if log:
+        s = cfg["sim"]
+        log(f"simulating {cfg.get('name', 'config')}: {int(round(s['T'] / s['dt']))} steps of {s['dt']:g} s, "
+            f"batch {s['batch']}")
+    cfg, result, metrics = execute(cfg, progress)
+    with atomic_dir(out_dir, overwrite) as tmp:
+        files = write_outputs(tmp, cfg, result, metrics, figures)
+    out = os.path.abspath(out_dir)
+    return RunOutput(out, cfg, metrics, result, {k: os.path.join(out, v) for k, v in files.items()},
+                     time.perf_counter() - tic)
+
+
+# ---------------------------------------------------------------------------- demo
+#: Adaptation gain of the demo, for both members.
+DEMO_GAMMA = 1.0e4
+#: OCM weight of the demo's second member (the first has ν = 0: standard MRAC).
+DEMO_NU = 0.02
+
+DEMO_CONFIG = {
+    "name": "neuroadapt demo: standard MRAC vs optimal control modification at Γ = 1e4",
+    "description": "wing rock, 7x7 RBF + bias; member 0 standard MRAC (OCM term with nu = 0), member 1 OCM "
+                   "nu = 0.02; one batched RK4 run",
+    "plant": {"type": "wing_rock", "x0": [0.0, 0.0]},
+    "network": {"type": "rbf", "low": [-2.0, -2.0], "high": [2.0, 2.0], "n": 7, "width": 0.8, "bias": True},
+    "law": {"Gamma": DEMO_GAMMA, "terms": [{"type": "gradient"}, {"type": "ocm", "nu": [0.0, DEMO_NU]}],
+            "exact": False},
+    "controller": {"type": "mrac"},
+    "reference": {"type": "sum_of_sines", "amplitudes": [1.0, 0.5], "omegas": [0.5, 1.3]},
+    "ref_model": {"type": "second_order", "omega_n": 1.0, "zeta": 0.707},
+    "sim": {"T": 10.0, "dt": 1.0e-3, "method": "rk4"},
+}
+DEMO_LABELS = ["standard MRAC (ν = 0)", f"OCM (ν = {DEMO_NU:g})"]
+DEMO_ZOOM = (1.0, 1.5)
+
+
+def dominant_frequency(signal: np.ndarray, sample_period: float, above: float = 0.0) -> float:
+    """Angular frequency (rad/s) of the largest FFT peak of a mean-removed 1-D signal above ``above``."""
+    x = np.asarray(signal, dtype=float)
+    x = x - x.mean()
+    P = np.abs(np.fft.rfft(x)) ** 2
+    w = 2 * np.pi * np.fft.rfftfreq(x.size, d=sample_period)
+    k = w > above
+    if not k.any() or P[k].max() == 0:
+        return float("nan")
+    return float(w[k][np.argmax(P[k])])
+
+
+def run_demo(out_dir="neuroadapt-demo", progress: Optional[bool] = None, figures: bool = True,
+             stream=None) -> RunOutput:
+    """Standard MRAC against OCM on wing rock at a large adaptation gain; one batched run.
+
+    Setup: wing rock (``x(0) = x_m(0) = 0``), 7 × 7 Gaussian RBF grid on [−2, 2]², width 0.8,
+    plus a bias; reference model ω_n = 1, ζ = 0.707; r(t) = sin(0.5 t) + 0.5 sin(1.3 t);
+    Γ = 1e4 for both members; member 0 has the OCM term with ν = 0, which adds exactly zero,
+    so it *is* standard MRAC; member 1 has ν = 0.02.  RK4, dt = 1 ms, 10 s (10⁴ steps, B = 2).
+
+    Why these values (measured with this code, dt = 1 ms, 10 s):
+
+    * Γ = 1e4: MRAC's control carries a sustained oscillation near 190 rad/s for the first
+      ~8 s (the e–Θ loop's natural frequency grows like √(Γ ΦᵀΦ BᵀPB)); 33 % of the variance of
+      u lies above 10 rad/s, and TV(u) is 38 /s.  At Γ = 1e3 the oscillation is there too
+      (≈ 60 rad/s) but the contrast is smaller.  It is converged in dt (dt = 0.25 ms changes u
+      by 1e-5), so it is the continuous closed loop's oscillation, not a numerical one.
+    * ν = 0.02: OCM's HF fraction is 0.012 and TV(u) 0.47 /s, at an RMS tracking error of 0.016
+      (MRAC 0.0015); larger ν damps as well but the error grows in proportion to ν (0.04 at
+      ν = 0.05, 0.08 at ν = 0.1).  OCM's damping rate ν ΦᵀΓΦ |BᵀPA_m⁻¹B| ≈ 550 /s gives
+      λ·dt ≈ 0.55, well inside RK4's stability limit 2.78, so both members share the explicit
+      RK4 integrator (``exact: false``).  The law's exact update (``exact: true``) is not used:
+      it freezes ``e`` over a step for the gradient term too, which at Γ = 1e4 makes standard
+      MRAC diverge at dt = 1 ms.
+    * ``x(0) = 0`` (start on the reference model): the oscillation is then MRAC's own,
+      not the response to an initial error; from ``x(0) = [1, 0]`` both controllers begin
+      with a large initial spike that dominates every spectral measure.
+
+    Writes ``control.png`` (each member's control, full run and a zoom), ``run.png``,
+    ``config.yaml`` (runnable with ``neuroadapt run``), ``metrics.json`` and ``trajectory.npz``.
+    """
+    from .viz import member_labels, plot_control_comparison, run_title, save
+
+    stream = stream or sys.stdout
+    tic = time.perf_counter()
+    check_out_dir(out_dir, overwrite=True, marker=("config.yaml", "metrics.json"))
+    cfg, result, metrics = execute(DEMO_CONFIG, progress)
+    labels = DEMO_LABELS
+    with atomic_dir(out_dir, overwrite=True) as tmp:
+        files = write_outputs(tmp, cfg, result, metrics, figures, labels=labels)
+        if figures:
+            fig = plot_control_comparison(result.trajectory, labels, title=run_title(cfg), metrics=metrics,
+                                          zoom=DEMO_ZOOM)
+            save(fig, tmp / "control.png")
+            files["control"] = "control.png"
+    wall = time.perf_counter() - tic
+    out = os.path.abspath(out_dir)
+    traj = result.trajectory
+    u = np.asarray(traj["u"])[:, :, 0]
+    w_mrac = dominant_frequency(u[:, 0], traj.sample_period, above=cfg["sim"]["hf_cutoff"])
+    m = metrics
+    rows = [("", "RMS error", "max error", "HF fraction of u", "TV(u) 1/s")]
+    for b, name in enumerate(labels):
+        rows.append((name, f"{m['rms_error'][b]:.3g}", f"{m['max_error'][b]:.3g}", f"{m['hf_fraction_u'][b]:.3g}",
+                     f"{m['tv_u'][b]:.3g}"))
+    widths = [max(len(r[i]) for r in rows) for i in range(len(rows[0]))]
+    p = lambda s="": print(s, file=stream)  # noqa: E731
+    p("neuroadapt demo: wing rock, 7x7 Gaussian RBF + bias on [-2, 2]^2 (width 0.8), reference model "
+      "omega_n = 1, zeta = 0.707")
+    p(f"  Gamma = {DEMO_GAMMA:g} for both; OCM nu = {DEMO_NU:g} (member 0 is OCM with nu = 0, i.e. standard MRAC); "
+      f"RK4, dt = 1 ms, {cfg['sim']['T']:g} s, one batched run")
+    for r in rows:
+        p("  " + "  ".join(s.ljust(w) if i == 0 else s.rjust(w) for i, (s, w) in enumerate(zip(r, widths))))
+    ratio = m["hf_fraction_u"][0] / max(m["hf_fraction_u"][1], 1e-12)
+    p(f"  HF fraction: share of the variance of u above {cfg['sim']['hf_cutoff']:g} rad/s. MRAC's control "
+      f"oscillates near {w_mrac:.0f} rad/s ({ratio:.0f}x OCM's HF fraction);")
+    p("  OCM's damping term removes the oscillation, at the price of a larger tracking error (it grows with nu).")
+    p(f"wall time {wall:.1f} s")
+    if figures:
+        p(f"figures: {os.path.join(out, 'control.png')} (MRAC vs OCM control)")
+        p(f"         {os.path.join(out, 'run.png')} (states, error, control, weights)")
+    p(f"outputs in {out}")
+    return RunOutput(out, cfg, metrics, result, {k: os.path.join(out, v) for k, v in files.items()}, wall)

@@ -1,0 +1,392 @@
+"""Figures of a run: states vs reference, tracking error, control, weight norm.
+
+Figures are built on :class:`matplotlib.figure.Figure` with the Agg canvas, so nothing
+here touches pyplot's global state or needs a display.  A batch is one figure with the
+members overlaid (one colour each, up to ``max_members``), labelled with what differs
+between them and their headline metrics; the title says plant, controller, network,
+law and run settings so that the PNG reads without the config beside it.
+"""
+from __future__ import annotations
+
+import math
+import textwrap
+from typing import Dict, List, Mapping, Optional, Sequence
+
+import numpy as np
+from matplotlib.backends.backend_agg import FigureCanvasAgg
+from matplotlib.figure import Figure
+from matplotlib.lines import Line2D
+
+GREEK = {"Gamma": "Γ", "sigma": "σ", "mu": "μ", "nu": "ν", "omega_n": "ω_n", "zeta": "ζ", "omega": "ω",
+         "omegas": "ω", "tau": "τ", "theta_true": "θ*", "e0": "e₀", "eps": "ε"}
+#: Parameters left out of titles (noise for a reader).
+_QUIET = {"channels", "phases", "W_true", "centres", "C", "K_x", "K_r", "Theta0"}
+
+
+def _fmt_num(v) -> str:
+    if isinstance(v, bool):
+        return str(v).lower()
+    if isinstance(v, int):
+        return str(v)
+    if isinstance(v, float):
+        if v != 0 and (abs(v) >= 1e4 or abs(v) < 1e-3):
+            m, e = f"{v:.3g}".split("e") if "e" in f"{v:.3g}" else (f"{v:.3g}", None)
+            if e is None:
+                return m
+            return f"{m}e{int(e)}"
+        return f"{v:.4g}"
+    return str(v)
+
+
+def _fmt_value(v) -> Optional[str]:
+    if v is None:
+        return None
+    if isinstance(v, (bool, int, float)):
+        return _fmt_num(v)
+    if isinstance(v, str):
+        return v
+    if isinstance(v, list):
+        try:
+            arr = np.asarray(v, dtype=float)
+        except (TypeError, ValueError):
+            return None
+        if arr.ndim == 2 and arr.shape[0] == arr.shape[1] and np.allclose(arr, np.eye(arr.shape[0])):
+            return "I"
+        if arr.ndim == 1 and arr.size <= 4:
+            return "[" + ", ".join(_fmt_num(float(x)) if not float(x).is_integer() or abs(x) >= 1e4
+                                   else str(int(x)) for x in arr) + "]"
+        return "array(" + "×".join(str(s) for s in arr.shape) + ")"
+    return None
+
+
+def brief(spec: Mapping, skip: Sequence[str] = ()) -> str:
+    """``type(key=value, ...)`` of a block spec, with Greek symbols and short values."""
+    if spec is None:
+        return "none"
+    parts = []
+    for k, v in spec.items():
+        if k == "type" or k in skip or k in _QUIET:
+            continue
+        if k == "amplitude" and v == 1.0:
+            continue
+        s = _fmt_value(v)
+        if s is None:
+            continue
+        if isinstance(v, bool):
+            if v:
+                parts.append(k)
+            continue
+        parts.append(f"{GREEK.get(k, k)}={s}")
+    t = str(spec.get("type", "?"))
+    t = t.rsplit(":", 1)[-1]
+    return f"{t}({', '.join(parts)})" if parts else t
+
+
+def law_summary(law: Optional[Mapping]) -> str:
+    """``Γ=10; gradient + sigma(σ=0.01); projection norm_ball(radius=20)`` from a resolved law section."""
+    if not law:
+        return "no adaptive law"
+    G = _fmt_value(law["Gamma"])
+    terms = " + ".join(brief(t) for t in law["terms"])
+    s = f"Γ={G}: {terms}"
+    if law.get("projection"):
+        s += f", projection {brief(law['projection'])}"
+    if law.get("dead_zone"):
+        s += f", dead zone {brief(dict(law['dead_zone'], type='dz'))[2:]}"
+    if law.get("exact"):
+        s += ", exact update"
+    return s
+
+
+def run_title(cfg: Mapping, width: int = 110) -> str:
+    """A multi-line title for a figure of the run of a resolved config."""
+    lines = []
+    head = cfg.get("name")
+    first = f"plant {brief(cfg['plant'])}   controller {brief(cfg['controller'], skip=('Q',))}"
+    if "network" in cfg:
+        first += f"   network {brief(cfg['network'])}"
+    lines.append(first)
+    if "law" in cfg:
+        lines.append(f"law {law_summary(cfg['law'])}")
+    third = []
+    if "reference" in cfg:
+        third.append(f"r = {brief(cfg['reference'])}")
+    if "ref_model" in cfg:
+        third.append(f"ref model {brief(cfg['ref_model'])}")
+    s = cfg["sim"]
+    run = f"{s['method']} dt={_fmt_num(float(s['dt']))} s, T={_fmt_num(float(s['T']))} s, B={s['batch']}"
+    if s.get("control_period"):
+        run += f", ZOH Ts={_fmt_num(float(s['control_period']))} s"
+    if s.get("delay") is not None:
+        run += f", delay={_fmt_value(s['delay'])} s"
+    third.append(run)
+    lines.append("   ".join(third))
+    wrapped = []
+    for ln in lines:
+        wrapped.extend(textwrap.wrap(ln, width=width) or [""])
+    if head:
+        wrapped.insert(0, str(head))
+    return "\n".join(wrapped)
+
+
+def member_labels(cfg: Mapping) -> List[str]:
+    """One label per batch member saying what differs between members (``Γ=5, ν=0.1``)."""
+    from ..config.core import _member_sizes
+
+    B = int(cfg["sim"]["batch"])
+    labels = [[] for _ in range(B)]
+    for field, n in _member_sizes(cfg):
+        if n != B or B == 1:
+            continue
+        value = _lookup(cfg, field)
+        arr = np.asarray(value, dtype=float)
+        key = field.rsplit(".", 1)[-1]
+        name = GREEK.get(key, key)
+        for b in range(B):
+            v = arr[b]
+            labels[b].append(f"{name}={_fmt_num(float(v))}" if v.ndim == 0 else f"{name}={_fmt_value(v.tolist())}")
+    out = [", ".join(lb) for lb in labels]
+    if B > 1 and not any(out):
+        out = [f"member {b}" for b in range(B)]
+    return out
+
+
+def _lookup(cfg, field):
+    cur = cfg
+    for part in field.replace("[", ".[").split("."):
+        if part.startswith("["):
+            cur = cur[int(part[1:-1])]
+        elif part:
+            cur = cur[part]
+    return cur
+
+
+def _metric_note(metrics: Optional[Mapping], b: int) -> str:
+    if not metrics:
+        return ""
+    bits = []
+    if "rms_error" in metrics:
+        bits.append(f"RMS e={_fmt_num(float(metrics['rms_error'][b]))}")
+    if "hf_fraction_u" in metrics:
+        bits.append(f"HF(u)={float(metrics['hf_fraction_u'][b]):.2g}")
+    if metrics.get("diverged") and metrics["diverged"][b]:
+        t = metrics.get("diverged_time", [None] * (b + 1))[b]
+        bits.append(f"DIVERGED at t={t:.3g} s" if t is not None else "DIVERGED")
+    return ", ".join(bits)
+
+
+def _get(traj, *names):
+    for n in names:
+        if n in traj:
+            return np.asarray(traj[n])
+    return None
+
+
+def _weights(traj) -> Optional[np.ndarray]:
+    w = _get(traj, "ctrl.Theta.norm")
+    if w is not None:
+        return w.reshape(w.shape[0], w.shape[1])
+    w = _get(traj, "ctrl.Theta")
+    if w is not None:
+        return np.linalg.norm(w.reshape(w.shape[0], w.shape[1], -1), axis=2)
+    return None
+
+
+def _colors(n):
+    base = ["#1f77b4", "#d62728", "#2ca02c", "#ff7f0e", "#9467bd", "#8c564b", "#e377c2", "#17becf"]
+    return [base[i % len(base)] for i in range(n)]
+
+
+def plot_run(traj, title: str = "", labels: Optional[Sequence[str]] = None, metrics: Optional[Mapping] = None,
+             max_members: int = 8, max_states: int = 4) -> Figure:
+    """The standard figure of a run.
+
+    Panels (shared time axis, seconds): one per state component ``x_i`` against the reference
+    model ``x_m,i`` (and the command ``r`` on the first), the tracking error ``e = x − x_m``
+    (components for one member, ``‖e‖`` for several), the control ``u`` (solid) with its adaptive
+    part ``u_ad`` (dotted), and the weight norm ``‖Θ‖_F``.
+
+    Parameters
+    ----------
+    traj : Trajectory
+    title : str
+        Figure title (see :func:`run_title`).
+    labels : sequence of str, optional
+        One label per member (see :func:`member_labels`).
+    metrics : dict, optional
+        ``SimResult.metrics()``; RMS error, HF fraction and divergence go into the labels.
+    max_members : int
+        At most this many members are drawn (the title says so when the batch is larger).
+
+    Returns
+    -------
+    matplotlib.figure.Figure
+    """
+    t = np.asarray(traj.t)
+    x = _get(traj, "plant.x", "x")
+    xm = _get(traj, "ref.x_m", "x_m")
+    r = _get(traj, "r")
+    e = _get(traj, "e")
+    u = _get(traj, "u")
+    uad = _get(traj, "u_ad")
+    W = _weights(traj)
+    B = traj.batch
+    shown = list(range(min(B, max_members)))
+    if labels is None:
+        labels = [f"member {b}" for b in range(B)] if B > 1 else [""]
+    n = 0 if x is None else min(x.shape[2], max_states)
+    rows = n + 3
+    fig = Figure(figsize=(11, 1.75 * rows + 1.3), layout="constrained")
+    FigureCanvasAgg(fig)
+    axes = fig.subplots(rows, 1, sharex=True)
+    axes = np.atleast_1d(axes)
+    cols = _colors(len(shown))
+    lw = 0.9 if len(t) < 20000 else 0.6
+
+    def mlabel(b):
+        note = _metric_note(metrics, b)
+        lb = labels[b] if b < len(labels) else f"member {b}"
+        return ", ".join(s for s in (lb, note) if s) or None
+
+    # states vs reference
+    for i in range(n):
+        ax = axes[i]
+        for j, b in enumerate(shown):
+            ax.plot(t, x[:, b, i], color=cols[j], lw=lw)
+            if xm is not None and i < xm.shape[2]:
+                ax.plot(t, xm[:, b, i], color="k" if B == 1 else cols[j], lw=0.8, ls="--", alpha=0.8)
+        if i == 0 and r is not None and r.shape[2] >= 1:
+            ax.plot(t, r[:, 0, 0], color="0.6", lw=0.8, ls=":", label="r (command)")
+        ax.set_ylabel(f"x{i + 1}")
+        style = [("solid", f"plant x{i + 1}"), ("dashed", f"reference model x_m{i + 1}")]
+        handles = [Line2D([], [], color="k", ls=ls, lw=1) for ls, _ in style]
+        names = [nm for _, nm in style]
+        if i == 0 and r is not None:
+            handles.append(Line2D([], [], color="0.6", ls=":", lw=1))
+            names.append("command r")
+        leg = ax.legend(handles, names, loc="upper right", fontsize=7, framealpha=0.8)
+        if i == 0 and B > 1:
+            ax.add_artist(leg)
+            mh = [Line2D([], [], color=cols[j], lw=2) for j in range(len(shown))]
+            ax.legend(mh, [mlabel(b) or f"member {b}" for b in shown], loc="upper left", fontsize=7,
+                      framealpha=0.85)
+        ax.set_title("states vs reference model" if i == 0 else "", fontsize=9, loc="left")
+    # tracking error
+    ax = axes[n]
+    if e is not None:
+        if B == 1:
+            for i in range(e.shape[2]):
+                ax.plot(t, e[:, 0, i], lw=lw, label=f"e{i + 1}")
+        else:
+            for j, b in enumerate(shown):
+                ax.plot(t, np.linalg.norm(e[:, b, :], axis=1), color=cols[j], lw=lw)
+        ax.set_ylabel("e = x − x_m" if B == 1 else "‖e‖")
+        if B == 1:
+            ax.legend(loc="upper right", fontsize=7)
+    ax.set_title("tracking error" + (f"  ({mlabel(0)})" if B == 1 and mlabel(0) else ""), fontsize=9, loc="left")
+    # control
+    ax = axes[n + 1]
+    if u is not None:
+        for j, b in enumerate(shown):
+            for k in range(u.shape[2]):
+                ax.plot(t, u[:, b, k], color=cols[j] if B > 1 else "C0", lw=lw)
+                if uad is not None and k < uad.shape[2]:
+                    ax.plot(t, uad[:, b, k], color=cols[j] if B > 1 else "C3", lw=lw, ls=":")
+        ink = ("k", "k") if B > 1 else ("C0", "C3")
+        handles = [Line2D([], [], color=ink[0], lw=1)]
+        names = ["u"]
+        if uad is not None:
+            handles.append(Line2D([], [], color=ink[1], lw=1, ls=":"))
+            names.append("u_ad (adaptive part)")
+        ax.legend(handles, names, loc="upper right", fontsize=7)
+    ax.set_ylabel("control")
+    ax.set_title("control u = −K_x x + K_r r − u_ad", fontsize=9, loc="left")
+    # weights
+    ax = axes[n + 2]
+    if W is not None:
+        for j, b in enumerate(shown):
+            ax.plot(t, W[:, b], color=cols[j] if B > 1 else "C2", lw=lw)
+        ax.set_ylabel("‖Θ‖_F")
+        ax.set_title("adapted weight norm", fontsize=9, loc="left")
+    else:
+        ax.text(0.5, 0.5, "no adapted weights recorded", ha="center", va="center", transform=ax.transAxes)
+        ax.set_title("adapted weights", fontsize=9, loc="left")
+    axes[-1].set_xlabel("time t (s)")
+    for ax in axes:
+        ax.grid(alpha=0.3)
+    ttl = title
+    if B > len(shown):
+        ttl = f"{ttl}\n(members 0–{len(shown) - 1} of {B} shown)"
+    if ttl:
+        fig.suptitle(ttl, fontsize=9, x=0.01, ha="left")
+    return fig
+
+
+def plot_control_comparison(traj, labels: Sequence[str], title: str = "", metrics: Optional[Mapping] = None,
+                            zoom: Optional[Sequence[float]] = None, members: Optional[Sequence[int]] = None) -> Figure:
+    """Control signal of each member in its own row, full run on the left, a zoom on the right.
+
+    The rows share their y-axis, so high-frequency oscillation of one member reads directly
+    against another's clean control.
+
+    Parameters
+    ----------
+    traj : Trajectory
+    labels : sequence of str
+        One per member.
+    zoom : (t0, t1), optional
+        Time window of the right column (default: the first 10 % of the run, at most 1 s).
+    members : sequence of int, optional
+        Members to show (default all, at most 4).
+    """
+    t = np.asarray(traj.t)
+    u = _get(traj, "u")
+    B = traj.batch
+    members = list(members) if members is not None else list(range(min(B, 4)))
+    if zoom is None:
+        zoom = (0.0, min(1.0, 0.1 * float(t[-1])))
+    k = (t >= zoom[0]) & (t <= zoom[1])
+    fig = Figure(figsize=(12, 2.3 * len(members) + 1.2), layout="constrained")
+    FigureCanvasAgg(fig)
+    axes = np.atleast_2d(fig.subplots(len(members), 2, sharey=True, gridspec_kw={"width_ratios": [2.2, 1]}))
+    cols = _colors(len(members))
+    lo = min(float(u[:, b, 0].min()) for b in members)
+    hi = max(float(u[:, b, 0].max()) for b in members)
+    pad = 0.05 * (hi - lo or 1.0)
+    for row, b in enumerate(members):
+        note = _metric_note(metrics, b)
+        name = labels[b] if b < len(labels) else f"member {b}"
+        for col, sel in enumerate((slice(None), k)):
+            ax = axes[row, col]
+            ax.plot(t[sel], u[sel, b, 0], color=cols[row], lw=0.7 if col == 0 else 1.0, label="u")
+            ax.set_ylim(lo - pad, hi + pad)
+            ax.grid(alpha=0.3)
+            if col == 0:
+                ax.set_ylabel("control u")
+                ax.set_title(f"{name}" + (f"   ({note})" if note else ""), fontsize=9, loc="left")
+                ax.axvspan(zoom[0], zoom[1], color="0.85", alpha=0.5, lw=0)
+            else:
+                ax.set_title(f"zoom {zoom[0]:g}–{zoom[1]:g} s", fontsize=9, loc="left")
+        if row == len(members) - 1:
+            axes[row, 0].set_xlabel("time t (s)")
+            axes[row, 1].set_xlabel("time t (s)")
+    if title:
+        fig.suptitle(title, fontsize=9, x=0.01, ha="left")
+    return fig
+
+
+def save(fig: Figure, path, dpi: int = 110) -> str:
+    """Write ``fig`` as PNG to ``path``; returns the path."""
+    fig.savefig(str(path), dpi=dpi, format="png")
+    return str(path)
+
+
+def figures_for_run(cfg: Mapping, traj, metrics: Optional[Mapping] = None, out_dir=".",
+                    labels: Optional[Sequence[str]] = None) -> Dict[str, str]:
+    """Write the standard figure(s) of a resolved config's run into ``out_dir``; returns ``{name: path}``."""
+    import os
+
+    labels = list(labels) if labels is not None else member_labels(cfg)
+    fig = plot_run(traj, title=run_title(cfg), labels=labels, metrics=metrics)
+    paths = {"run": save(fig, os.path.join(out_dir, "run.png"))}
+    return paths
