@@ -23,7 +23,9 @@ class TappedDelayLine(Observer):
     The past samples are discrete states, shifted every ``T_d`` at the loop's sample instants
     (``T_d`` must be a multiple of the control period; without a control period the loop updates
     discrete states every step, so of ``dt``).  The first output tap is the current ``y(t)``;
-    only past inputs enter, so the controller that reads ζ has no algebraic loop.
+    only past inputs enter, so the controller that reads ζ has no algebraic loop.  The formula holds
+    at the tap instants ``t = k T_d``; in between, the past taps hold the samples of the last tap
+    instant (a controller sampling faster than ``T_d`` reads the current ``y(t)`` and those).
     For Hoseini & Farrokhi ``n_y = n_1``, ``n_u = n_1 − r``, ``N = 2 n_1 − r + 1``.
 
     Parameters
