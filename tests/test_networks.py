@@ -359,7 +359,8 @@ def test_takagi_sugeno_with_callable_consequents_and_constant_reduces_to_fuzzy_b
 
 
 def test_networks_are_registered_by_name():
-    assert lookup("network", "mlp") is MLP
+    net = lookup("network", "mlp")(hidden=[4, 3], plant=na.WingRock())
+    assert isinstance(net, MLP) and net.n_inputs == 2 and net.layer_shapes() == [(3, 4), (5, 3)]
     fb = lookup("network", "fuzzy_basis")(low=[-1], high=[1], n=3, membership="triangular")
     assert isinstance(fb, FuzzyBasis) and fb.n_features == 3
     ts = lookup("network", "takagi_sugeno")(low=[-1, -1], high=[1, 1], n=2)

@@ -95,7 +95,6 @@ class HiddenCache:
     weights: List[Tensor] = field(default_factory=list)
 
 
-@register("network", "mlp")
 class MLP(Approximator):
     """Multilayer perceptron ``Wᵀ σ̄(V_Lᵀ … σ̄(V_1ᵀ ζ̄))`` with 1 or 2 hidden layers.
 
@@ -363,3 +362,20 @@ def _probe_elementwise(fn, h: int) -> bool:
                                                 f"Jacobian shape {tuple(J.shape)}")
     off = J - torch.diag(torch.diagonal(J))
     return bool(off.abs().max() <= 1e-12 * max(1.0, J.abs().max().item()))
+
+
+@register("network", "mlp")
+def mlp(hidden=10, activation: str = "tanh", alpha: float = 1.0, input_bias: bool = True, hidden_bias: bool = True,
+        V0=None, init_scale: float = 1.0, seed: int = 0, n_inputs: Optional[int] = None, plant=None) -> MLP:
+    """MLP for configs: ``n_inputs`` defaults to the plant's state size; ``activation`` is a name or an
+    import path ``"module:function"``.  See :class:`MLP`."""
+    if n_inputs is None:
+        if plant is None:
+            raise ConfigError("network.n_inputs", "required when no plant is given")
+        n_inputs = plant.n_states
+    act = activation
+    if isinstance(act, str) and ":" in act:
+        from ..registry import lookup
+
+        act = lookup("network", act, field="network.activation")
+    return MLP(n_inputs, hidden, act, alpha, input_bias, hidden_bias, V0, init_scale, seed)

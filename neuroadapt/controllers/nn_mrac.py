@@ -37,7 +37,10 @@ class NNMRAC(Controller):
     ----------
     network : MLP
         One or two hidden layers; its ``V0`` are the initial hidden weights.
-    law : TwoLayerLaw
+    law : TwoLayerLaw, optional
+        The tuning laws; when omitted they are built from ``Gamma_W``, ``Gamma_V``, ``Gamma_V2``,
+        ``sigma_W``, ``sigma_V``, ``mu_W``, ``mu_V`` (the :class:`TwoLayerLaw` parameters), which is
+        how a config gives them (``controller: {type: nn_mrac, Gamma_W: 10, Gamma_V: 5, ...}``).
     Q : (n, n), optional
         Lyapunov weight (identity).
     K_x : (p, n), K_r : (p, r), optional
@@ -54,9 +57,17 @@ class NNMRAC(Controller):
     Signals written: ``u``, ``e``, ``u_ad``, ``phi``, ``rho``.
     """
 
-    def __init__(self, network: MLP, law: TwoLayerLaw, Q=None, K_x=None, K_r=None, W0=None,
-                 V0: Optional[Sequence] = None, input_signal: Optional[str] = None):
+    def __init__(self, network: MLP, law: Optional[TwoLayerLaw] = None, Q=None, K_x=None, K_r=None, W0=None,
+                 V0: Optional[Sequence] = None, input_signal: Optional[str] = None, Gamma_W=None, Gamma_V=None,
+                 Gamma_V2=None, sigma_W=0.0, sigma_V=None, mu_W=0.0, mu_V=None):
         super().__init__()
+        if law is None:
+            if Gamma_W is None or Gamma_V is None:
+                raise ConfigError("controller.Gamma_W", "give a TwoLayerLaw as 'law', or the gains Gamma_W and Gamma_V")
+            law = TwoLayerLaw(Gamma_W, Gamma_V, sigma_W=sigma_W, sigma_V=sigma_V, mu_W=mu_W, mu_V=mu_V,
+                              Gamma_V2=Gamma_V2)
+        elif Gamma_W is not None or Gamma_V is not None:
+            raise ConfigError("controller.Gamma_W", "give either 'law' or the gains, not both")
         if not isinstance(network, MLP):
             raise ConfigError("network", f"NNMRAC adapts an MLP in all layers, got {type(network).__name__} "
                                          f"(use MRAC for networks linear in their weights)")
