@@ -236,6 +236,10 @@ class BacksteppingARC(Controller):
         ``|φ_ji|`` and ``|∂α/∂x_l|`` it is applied to is smooth or only continuity is needed).
     modification : callable ``θ̂ (B, p) -> (B, p)``, optional
         ``m(θ̂)`` in ``dθ̂/dt = Γ(τ_n − m(θ̂))`` (torch operations; it is differentiated).
+    robust_gain : callable ``(j, omega_j, dalpha_dx, delta, theta_M) -> (B,)``, optional
+        Replaces the default ``h_j`` (eq. 24) by any gain the user has shown to satisfy
+        ``h_j >= max|θ̃_πᵀω_j| + δ̄_j`` with the smoothness the design needs; ``omega_j`` (B, p),
+        ``dalpha_dx`` (B, j−1) = ``∂α_{j−1}/∂x_l``, ``delta`` (B, n), ``theta_M`` (p,).  Robust members only.
     model : object, optional
         Known part of the plant (``n``, ``p``, ``phi``, ``phi0``, ``sigma`` and optionally
         ``delta_bound``); default the loop's plant (a
@@ -255,7 +259,7 @@ class BacksteppingARC(Controller):
     def __init__(self, k, eps, Gamma, w=None, projection: Optional[EstimateMap] = None, theta_M=None,
                  delta_bound=None, theta0=None, beta=None, trajectory_init: Optional[bool] = None,
                  mode="ARC", rho: float = 0.0, modification: Optional[Callable[[Tensor], Tensor]] = None,
-                 model=None):
+                 robust_gain: Optional[Callable] = None, model=None):
         super().__init__()
         self._k_in, self._eps_in, self._Gamma_in, self._w_in = k, eps, Gamma, w
         self.projection = as_estimate_map(projection, "controller.projection")
@@ -272,6 +276,10 @@ class BacksteppingARC(Controller):
         if modification is not None and not callable(modification):
             raise ConfigError("controller.modification", f"must be callable theta -> (B, p), got {modification!r}")
         self.modification = modification
+        if robust_gain is not None and not callable(robust_gain):
+            raise ConfigError("controller.robust_gain", f"must be callable (j, omega, dalpha_dx, delta, theta_M) "
+                                                        f"-> (B,), got {robust_gain!r}")
+        self.robust_gain = robust_gain
         if beta is None:
             self.beta = None
             if trajectory_init:
@@ -519,6 +527,16 @@ class BacksteppingARC(Controller):
             return None
         return self.modification(th)
 
+    def _h(self, j: int, om: Tensor, gxl: Tensor, delta: Tensor, thM: Tensor) -> Tensor:
+        """Robust gain ``h_j`` (B,) before the per-member mode mask: eq. (12)/(24) or ``robust_gain``."""
+        if self.robust_gain is not None:
+            return self.robust_gain(j, om, gxl, delta, thM)
+        smooth = j < self.n
+        h = self._abs(om, smooth) @ thM + delta[:, j - 1]
+        if j > 1:
+            h = h + (self._abs(gxl, smooth) * delta[:, : j - 1]).sum(1)
+        return h
+
     def _robust_gain(self, c, base):
         return base if c["robust"] is None else c["robust"] * base
 
@@ -545,7 +563,7 @@ class BacksteppingARC(Controller):
             if phi0 is not None:
                 a1 = a1 - phi0[:, 0]
             if c["any_robust"]:
-                h1 = self._robust_gain(c, self._abs(om, n > 1) @ c["thM"] + delta[:, 0])
+                h1 = self._robust_gain(c, self._h(1, om, x[:, :0], delta, c["thM"]))
                 a1 = a1 - h1 * torch.tanh(h1 * z1 * inv_eps[:, 0])
             else:
                 h1 = torch.zeros_like(z1)
@@ -576,9 +594,7 @@ class BacksteppingARC(Controller):
             if aux.get("pvec") is not None:
                 aj = aj + (aux["pvec"] * self._apply_gamma(c, om)).sum(-1)
         if c["any_robust"]:
-            smooth = j < n
-            hj = self._robust_gain(c, self._abs(om, smooth) @ c["thM"] + delta[:, j - 1]
-                                   + (self._abs(gxl, smooth) * delta[:, : j - 1]).sum(1))
+            hj = self._robust_gain(c, self._h(j, om, gxl, delta, c["thM"]))
             aj = aj - hj * torch.tanh(hj * zj * inv_eps[:, j - 1])
         else:
             hj = torch.zeros_like(zj)
