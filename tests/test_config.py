@@ -256,3 +256,19 @@ def test_known_regressor_function_by_import_path_equals_plant_regressor():
     with pytest.raises(ConfigError) as info:
         build(known)
     assert info.value.field == "network.fn"
+
+
+def test_nested_blocks_build_like_the_same_block_given_directly():
+    direct = base(T=0.2)
+    direct["observer"] = {"type": "luenberger", "poles": [-20.0, -25.0]}
+    banked = base(T=0.2)
+    banked["observer"] = {"type": "bank", "observers": {"lue": {"type": "luenberger", "poles": [-20.0, -25.0]}}}
+    cfg = resolve(banked)
+    assert cfg["observer"]["observers"]["lue"] == resolve(direct)["observer"]
+    md, mb = _metrics(direct), _metrics(banked)
+    assert md["rms_error"] == mb["rms_error"] and md["control_rms"] == mb["control_rms"]
+    assert md["rms_error"] != _metrics(base(T=0.2))["rms_error"]  # the observer is in the loop
+    banked["observer"]["observers"]["lue"]["poles"] = "fast"
+    with pytest.raises(ConfigError) as info:
+        build(banked)
+    assert info.value.field.startswith("observer.observers.lue")

@@ -208,7 +208,10 @@ def _resolve_block(kind: str, spec, path: str, injected: Tuple[str, ...] = ()) -
     for name, p in params.items():
         if name in injected:
             continue
-        if name in spec:
+        if name in spec and _nested(spec[name]) and _ann_kind(p.annotation) is None:
+            out[name] = _map_nested(spec[name], f"{path}.{name}",
+                                    lambda v, f: _resolve_block(kind, v, f, injected))
+        elif name in spec:
             check_value(f"{path}.{name}", spec[name], p.annotation, p.default)
             out[name] = copy.deepcopy(spec[name])
         elif p.default is _EMPTY:
@@ -221,6 +224,31 @@ def _resolve_block(kind: str, spec, path: str, injected: Tuple[str, ...] = ()) -
         if k not in out and k != "type" and k not in params:
             out[k] = copy.deepcopy(spec[k])
     return out
+
+
+def _is_block_spec(v) -> bool:
+    return isinstance(v, Mapping) and "type" in v and isinstance(v["type"], str)
+
+
+def _nested(v) -> Optional[str]:
+    """Whether a parameter value is itself a block spec (``{type: ...}``), a list of them, or a mapping
+    of names to them (for example the members of an observer bank)."""
+    if _is_block_spec(v):
+        return "block"
+    if isinstance(v, list) and v and all(_is_block_spec(x) for x in v):
+        return "list"
+    if isinstance(v, Mapping) and v and all(_is_block_spec(x) for x in v.values()):
+        return "dict"
+    return None
+
+
+def _map_nested(v, path: str, fn):
+    shape = _nested(v)
+    if shape == "block":
+        return fn(v, path)
+    if shape == "list":
+        return [fn(x, f"{path}[{i}]") for i, x in enumerate(v)]
+    return {str(k): fn(x, f"{path}.{k}") for k, x in v.items()}
 
 
 def _is_yaml_safe(v) -> bool:
@@ -506,7 +534,9 @@ def _construct(kind: str, spec: dict, path: str, inject: Optional[dict] = None):
         if isinstance(v, str) and ":" in v and p is not None and (_ann_kind(p.annotation) == "callable"
                                                                    or k == "fn"):
             v = import_object(v, f"{path}.{k}")
-        kwargs[k] = copy.deepcopy(v) if not callable(v) else v
+        elif _nested(v) and (p is None or _ann_kind(p.annotation) is None):
+            v = _map_nested(v, f"{path}.{k}", lambda sv, f: _construct(kind, sv, f, inject))
+        kwargs[k] = copy.deepcopy(v) if not callable(v) and not _holds_module(v) else v
     for k, v in inject.items():
         if k in params:
             kwargs[k] = v
@@ -518,6 +548,18 @@ def _construct(kind: str, spec: dict, path: str, inject: Optional[dict] = None):
         raise
     except (TypeError, ValueError, RuntimeError, IndexError) as exc:
         raise ConfigError(path, f"{kind} {spec['type']!r} rejected its parameters: {exc}") from None
+
+
+def _holds_module(v) -> bool:
+    from torch import nn
+
+    if isinstance(v, nn.Module):
+        return True
+    if isinstance(v, (list, tuple)):
+        return any(_holds_module(x) for x in v)
+    if isinstance(v, dict):
+        return any(_holds_module(x) for x in v.values())
+    return False
 
 
 def _build_law(spec: dict):
