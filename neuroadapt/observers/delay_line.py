@@ -16,7 +16,9 @@ Tensor = torch.Tensor
 
 @register("observer", "tapped_delay")
 class TappedDelayLine(Observer):
-    """``ζ = [1, ȳ, ū]`` from delayed samples (hoseini_farrokhi_nn_output_feedback.md eq. 16)::
+    """Tapped-delay line ``ζ = [1, ȳ, ū]`` of past outputs and inputs at period ``T_d``.
+
+    hoseini_farrokhi_nn_output_feedback.md eq. 16::
 
         ȳ = [y(t), y(t − T_d), …, y(t − (n_y − 1) T_d)],     ū = [u(t − T_d), …, u(t − n_u T_d)]
 

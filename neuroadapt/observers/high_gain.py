@@ -18,7 +18,9 @@ Tensor = torch.Tensor
 
 @register("observer", "high_gain")
 class HighGainObserver(Observer):
-    """High-gain observer of ``dx_i/dt = x_{i+1}`` (i < n), ``dx_n/dt = φ(x, u)``, ``y = x_1``::
+    """Khalil's high-gain observer of a chain of integrators with measured ``x_1``, gain parameter ε.
+
+    For ``dx_i/dt = x_{i+1}`` (i < n), ``dx_n/dt = φ(x, u)``, ``y = x_1``::
 
         dx̂_i/dt = x̂_{i+1} + (α_i / ε^i) (y − x̂_1),      i = 1 … n−1
         dx̂_n/dt = φ₀(x̂, u) + (α_n / ε^n) (y − x̂_1)

@@ -252,7 +252,9 @@ class DiscreteKalman(Observer):
 
 @register("observer", "kalman_bucy")
 class KalmanBucy(Observer):
-    """Continuous Kalman–Bucy filter (Kalman & Bucy 1961)::
+    """Continuous Kalman–Bucy filter, its Riccati equation integrated with the plant (Kalman & Bucy 1961).
+
+    ::
 
         dx̂/dt = A x̂ + B u + K (y − C x̂),      K = P Cᵀ R⁻¹
         dP/dt  = A P + P Aᵀ + Qc − P Cᵀ R⁻¹ C P
