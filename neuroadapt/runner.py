@@ -284,11 +284,12 @@ def run_demo(out_dir="neuroadapt-demo", progress: Optional[bool] = None, figures
 
     Why these values (measured with this code, dt = 1 ms, 10 s):
 
-    * Γ = 1e4: MRAC's control carries a sustained oscillation near 190 rad/s for the first
+    * Γ = 1e4: MRAC's control carries a sustained oscillation at 197 rad/s for the first
       ~8 s (the e–Θ loop's natural frequency grows like √(Γ ΦᵀΦ BᵀPB)); 33 % of the variance of
-      u lies above 10 rad/s, and TV(u) is 38 /s.  At Γ = 1e3 the oscillation is there too
-      (≈ 60 rad/s) but the contrast is smaller.  It is converged in dt (dt = 0.25 ms changes u
-      by 1e-5), so it is the continuous closed loop's oscillation, not a numerical one.
+      u lies above 10 rad/s (HF fraction 0.325), and TV(u) is 38 /s; RMS error 0.0015.  At Γ = 1e3
+      the oscillation is there too (63 rad/s) with less total variation (12 /s).  It is converged
+      in dt (dt = 0.25 ms changes u by at most 0.003 over the first 2 s, against an oscillation of
+      amplitude ≈ 0.8), so it is the continuous closed loop's oscillation, not a numerical one.
     * ν = 0.02: OCM's HF fraction is 0.012 and TV(u) 0.47 /s, at an RMS tracking error of 0.016
       (MRAC 0.0015); larger ν damps as well but the error grows in proportion to ν (0.04 at
       ν = 0.05, 0.08 at ν = 0.1).  OCM's damping rate ν ΦᵀΓΦ |BᵀPA_m⁻¹B| ≈ 550 /s gives

@@ -151,7 +151,7 @@ def describe_entry(obj: Callable) -> str:
     para = " ".join(doc.strip().split("\n\n")[0].split())
     para = re.sub(r":(?:class|func|meth|mod|attr):`~?([\w.]+)`", lambda m: m.group(1).rsplit(".", 1)[-1], para)
     para = para.replace("``", "").replace("::", ":")
-    m = re.search(r"(?<=[.;])\s(?=[A-Z(])", para)
+    m = re.search(r"(?<=[a-z0-9)\]`'*][.])\s(?=[A-Z])", para)
     return para[:m.start()] if m else para
 
 
