@@ -254,6 +254,8 @@ class DirectAdaptiveFuzzy(Controller):
         self._Theta0 = None if Theta0 is None else as_tensor(Theta0, "controller.Theta0")
         self.register_buffer("use_Us", _mask(use_Us, "controller.use_Us"))
         self.register_buffer("learn", _mask(learn, "controller.learn"))
+        self._all_Us = bool((self.use_Us == 1).all())
+        self._all_learn = bool((self.learn == 1).all())
         self._rd = None if relative_degree is None else [int(v) for v in relative_degree]
         self._os = None if output_states is None else [[int(j) for j in ch] for ch in output_states]
         self.check_assumptions = bool(check_assumptions)
@@ -377,8 +379,11 @@ class DirectAdaptiveFuzzy(Controller):
         ts = self.tracking_signals(x, rd)
         w = torch.cat([x, ts["nu"]], dim=1)
         zeta = self.network.features(w)
-        u_hat = torch.einsum("bm,bmp->bp", zeta, s["Theta"])
-        u_s = self.use_Us.to(x.dtype).reshape(-1, 1) * self.bounding_term(x, ts["e_s"])
+        Theta = s["Theta"]
+        u_hat = torch.bmm(zeta.unsqueeze(1), Theta.expand(zeta.shape[0], -1, -1)).squeeze(1)
+        u_s = self.bounding_term(x, ts["e_s"])
+        if not self._all_Us:
+            u_s = self.use_Us.to(x.dtype).reshape(-1, 1) * u_s
         u = u_s - u_hat
         if self.U_k is not None:
             u = u + self.U_k(x, ts["nu"])
@@ -387,6 +392,8 @@ class DirectAdaptiveFuzzy(Controller):
     def theta_rate(self, Theta: Tensor, zeta: Tensor, S: Tensor) -> Tensor:
         """``dΘ/dt = Q ζ Sᵀ`` (times the per-member learning switch): ``(B, m, p)``."""
         r = self.law.rate(Theta, zeta, {"e": S})
+        if self._all_learn:
+            return r
         return self.learn.to(r.dtype).reshape(-1, 1, 1) * r
 
     def derivative(self, t, s, sig):

@@ -62,7 +62,10 @@ class NormalFormPlant(Plant):
         return torch.linalg.solve(Bm, (nu - A).unsqueeze(-1)).squeeze(-1)
 
     def h(self, t, x):
-        return x[:, [ch[0] for ch in self.output_states]]
+        idx = self.__dict__.get("_h_idx")
+        if idx is None:
+            idx = self.__dict__["_h_idx"] = torch.tensor([ch[0] for ch in self.output_states])
+        return x.index_select(1, idx)
 
     def f(self, t, x, u):
         A, Bm = self.io_model(x)

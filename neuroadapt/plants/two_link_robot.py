@@ -127,10 +127,22 @@ class TwoLinkRobot(NormalFormPlant):
         return (1.0 + math.sqrt(2.0)) * self.h_max * x[:, 3].abs()
 
     def f(self, t, x, u):
-        q, qd = self.split(x)
-        Minv = self._inv2(self.mass_matrix(q))
-        qdd = torch.einsum("bij,bj->bi", Minv, u - self.coriolis(q, qd) - self.gravity(q))
-        return torch.stack([qd[:, 0], qdd[:, 0], qd[:, 1], qdd[:, 1]], 1)
+        # closed form of q̈ = M⁻¹(U − C q̇ − G) (2 × 2 inverse written out: fewer small tensor ops per stage)
+        q1, qd1, q2, qd2 = x.unbind(1)
+        c2, s2 = torch.cos(q2), torch.sin(q2)
+        a = self.m2 * self.l2 ** 2
+        m11 = (self.m1 + self.m2) * self.l1 ** 2 + a + 2 * self.h_c * c2
+        m12 = a + self.h_c * c2
+        hs = self.h_c * s2
+        c12 = torch.cos(q1 + q2)
+        g2 = self.m2 * self.g * self.l2 * c12
+        g1 = (self.m1 + self.m2) * self.g * self.l1 * torch.cos(q1) + g2
+        r1 = u[:, 0] + hs * (2 * qd1 * qd2 + qd2 * qd2) - g1
+        r2 = u[:, 1] - hs * qd1 * qd1 - g2
+        det = m11 * a - m12 * m12
+        qdd1 = (a * r1 - m12 * r2) / det
+        qdd2 = (m11 * r2 - m12 * r1) / det
+        return torch.stack([qd1, qdd1, qd2, qdd2], 1)
 
     def energy(self, x: Tensor) -> Tensor:
         """Kinetic plus potential energy (J): ``(B,)`` (potential zero at the shoulder height)."""

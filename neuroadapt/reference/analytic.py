@@ -52,10 +52,16 @@ class AnalyticSines(Command):
         super().__init__(a, p)
         self.omega_, self.phase_, self.offset_ = w, ph, c
         self._cache = {}
+        self._memo = None
 
     def derivatives(self, t: Tensor, order: int) -> Tensor:
         """``[r, ṙ, …, r^{(order)}]`` per channel: ``(1, p, order + 1)``."""
         t = torch.as_tensor(t, dtype=torch.float64) if not torch.is_tensor(t) else t
+        if t.ndim == 0:  # the loop asks for r(t) and the controller for its derivatives at the same instant
+            memo = self._memo
+            tv = float(t)
+            if memo is not None and memo[0] == tv and memo[1] >= order and memo[2].dtype == t.dtype:
+                return memo[2][..., :order + 1]
         key = (t.dtype, t.device)
         if key not in self._cache:
             self._cache[key] = tuple(v.to(dtype=t.dtype, device=t.device) for v in
@@ -69,10 +75,13 @@ class AnalyticSines(Command):
         for k in range(1, int(order) + 1):
             wk = wk * w
             out.append(wk * cyc[k % 4])
-        return torch.stack(out, dim=-1)
+        res = torch.stack(out, dim=-1)
+        if t.ndim == 0:
+            self._memo = (tv, int(order), res)
+        return res
 
     def __call__(self, t: Tensor) -> Tensor:
-        return self.derivatives(t, 0)[..., 0]
+        return self.derivatives(t, 2)[..., 0]
 
     def value(self, t):  # pragma: no cover - __call__ is overridden
         raise NotImplementedError

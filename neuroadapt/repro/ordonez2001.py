@@ -34,6 +34,7 @@ from ..sim.loop import ClosedLoop
 from . import Claim, verdict
 
 DT = 5e-3
+Tensor = torch.Tensor
 
 # ---------------------------------------------------------------------------- builders (sheet §3, proposed)
 
@@ -127,3 +128,333 @@ def theta_norm(res, at: float) -> np.ndarray:
     t = res.trajectory.t
     i = int(np.argmin(np.abs(t - at)))
     return res.trajectory["ctrl.Theta.norm"][i]
+
+
+def theta_variation(res, lo: float, hi: float) -> np.ndarray:
+    """``(max − min) / min`` of ``‖Θ‖`` over ``[lo, hi]`` per member (the "changes by less than 5 %" test)."""
+    t = res.trajectory.t
+    m = (t >= lo - 1e-9) & (t <= hi + 1e-9)
+    th = res.trajectory["ctrl.Theta.norm"][m]
+    return (th.max(0) - th.min(0)) / np.maximum(th.min(0), 1e-300)
+
+
+def _fmt(v) -> str:
+    v = np.atleast_1d(np.asarray(v, dtype=float))
+    return "/".join(f"{x:.3g}" for x in v)
+
+
+class _OneThread:
+    """Run with one intra-op thread: on a shared 2-core machine torch's thread pool makes small batched
+    ops several times slower."""
+
+    def __enter__(self):
+        self.n = torch.get_num_threads()
+        torch.set_num_threads(1)
+
+    def __exit__(self, *a):
+        torch.set_num_threads(self.n)
+
+
+# ---------------------------------------------------------------------------- F1–F3
+def claim_f1(n_draws: int = 1000, seed: int = 0) -> tuple:
+    """Max relative error of ``Σ c_i μ_i / Σ μ_i`` against ``θᵀ(ξ ⊗ z)`` on random inputs and parameters.
+
+    Relative to ``Σ |c_i| μ_i / Σ μ_i`` (the magnitude of the averaged consequents), since the
+    weighted sum itself may cancel to nearly zero, where a plain relative error measures only the
+    cancellation.  Inputs ``w ~ N(0, 3²)`` per entry, parameters ``N(0, 1)``.
+    """
+    g = torch.Generator().manual_seed(seed)
+    net = robot_network("ts")
+    w = 3.0 * torch.randn(n_draws, 6, generator=g, dtype=torch.float64)
+    Theta = torch.randn(n_draws, net.n_features, 2, generator=g, dtype=torch.float64)
+    mu = net.premises.firing(w)  # un-normalised product t-norm firing (B, R)
+    c = net.rule_outputs(w, Theta)  # c_i(w) = a_i0 + Σ_k a_ik z_k (B, R, p)
+    direct = (c * mu.unsqueeze(2)).sum(1) / mu.sum(1, keepdim=True)
+    lin = net.forward(w, Theta)
+    # relative to the size of the averaged terms Σ|c_i|μ_i/Σμ_i (the sum itself can cancel to ~0)
+    scale = (c.abs() * mu.unsqueeze(2)).sum(1) / mu.sum(1, keepdim=True)
+    rel = ((direct - lin).abs() / scale.clamp_min(1e-300)).max().item()
+    return rel
+
+
+def claim_f2(n_draws: int = 1000, seed: int = 1) -> float:
+    """Max |Ṡ − (−ηS + B(U − U*))| for the SISO example at random states, inputs and times."""
+    g = torch.Generator().manual_seed(seed)
+    loop = siso_loop()
+    ctrl, plant = loop.controller, loop.plant
+    x = 2.0 * torch.randn(n_draws, 2, generator=g, dtype=torch.float64)
+    u = 3.0 * torch.randn(n_draws, 1, generator=g, dtype=torch.float64)
+    t = 40.0 * torch.rand(n_draws, generator=g, dtype=torch.float64)
+    rd = loop.reference.derivatives(t.reshape(-1, 1), 2)  # (N, 1, 3): each draw its own time
+    ts = ctrl.tracking_signals(x, rd)
+    dx = plant.f(t, x, u)
+    Sdot = (dx[:, 1] - rd[:, 0, 2]) + ctrl.filter_coeffs[0][0] * (dx[:, 0] - rd[:, 0, 1])
+    A, Bm = plant.io_model(x)
+    ustar = plant.ideal_control(x, ts["nu"])
+    rhs = -ctrl.eta.reshape(-1)[0] * ts["e_s"][:, 0] + Bm[:, 0, 0] * (u - ustar)[:, 0]
+    err = (Sdot - rhs).abs().max().item()
+    return err
+
+
+def siso_batch(members, beta_f3: float = 1.2):
+    """One batched SISO run: members among ``"full"``, ``"no_us"`` (U_s ≡ 0), ``"frozen"`` (θ ≡ 0) on the §3.1
+    plant, and ``"f3"``: the plant with zero representation error of claim F3 (``α = ξ(x)ᵀ a``, ``a`` the
+    default α at the rule centres, ``β = 1.2``, U_s ≡ 0), where ``u* = θ*ᵀζ`` exactly.
+
+    Returns the loop and ``Θ*`` of the F3 plant (framework signs, ``(100, 1)``).
+    """
+    net = siso_network()
+    prem = net.premises
+    cen = prem.rule_centres()  # (25, 2)
+    a = -torch.sin(cen[:, 0]) - 0.5 * cen[:, 1] * cen[:, 1].abs()
+    is_f3 = torch.tensor([m == "f3" for m in members])
+
+    def alpha(x):
+        a_f3 = prem.features(torch.cat([x, torch.zeros_like(x[:, :1])], 1)) @ a.to(x.dtype)
+        return torch.where(is_f3, a_f3, -torch.sin(x[:, 0]) - 0.5 * x[:, 1] * x[:, 1].abs())
+
+    def beta(x):
+        return torch.where(is_f3, torch.full_like(x[:, 0], beta_f3), 1.0 + 0.5 * torch.cos(x[:, 0]))
+
+    def B_beta(x):
+        return torch.where(is_f3, torch.zeros_like(x[:, 0]), 0.5 * x[:, 1].abs())
+
+    plant = SisoNormalForm(alpha=alpha, beta=beta, beta0=0.5, B_beta=B_beta)
+    use_Us = [m == "full" or m == "frozen" for m in members]
+    learn = [m != "frozen" for m in members]
+    ctrl = spooner_passino(net, Q=20.0, D=0.2, epsilon=0.02, lam=2.0, eta=2.0, beta0=0.5, B_beta=B_beta,
+                           use_Us=use_Us, learn=learn)
+    loop = ClosedLoop(plant, ctrl, reference=AnalyticSines(1.0, 1.0))
+    # sheet θ*: rule i consequent [−a_i/β, 0, 0, 1/β] on z = [1, x1, x2, ν]; framework Θ* = −θ*
+    th = torch.zeros(25, 4, dtype=torch.float64)
+    th[:, 0] = -a / beta_f3
+    th[:, 3] = 1.0 / beta_f3
+    return loop, -th.reshape(100, 1)
+
+
+def lyapunov_f3(res, j: int, Theta_star: Tensor, beta: float = 1.2, q: float = 20.0, T: float = 20.0) -> dict:
+    """``V = S²/(2β) + ‖Θ − Θ*‖²/(2q)`` along member ``j`` of a recorded run, on ``[0, T]``."""
+    tr = res.trajectory
+    m = tr.t <= T + 1e-9
+    S = tr["e_s"][m, j, 0]
+    Th = tr["ctrl.Theta"][m, j]
+    V = S ** 2 / (2 * beta) + ((Th - Theta_star.numpy()) ** 2).sum((1, 2)) / (2 * q)
+    return {"V0": float(V[0]), "VT": float(V[-1]), "max_increase": float(np.diff(V).max()), "T": T}
+
+
+# ---------------------------------------------------------------------------- figures
+def _figures(out_dir: str, robot: Dict[str, object]) -> List[str]:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    os.makedirs(out_dir, exist_ok=True)
+    paths = []
+    fig, ax = plt.subplots(3, 2, figsize=(11, 9), sharex=True)
+    for name, (res, j) in robot.items():
+        t = res.trajectory.t
+        for k in range(2):
+            ax[0, k].semilogy(t, np.abs(res.trajectory["e"][:, j, k]) + 1e-16, lw=0.8, label=name)
+            ax[1, k].plot(t, res.trajectory["u"][:, j, k], lw=0.8, label=name)
+        if "ctrl.Theta.norm" in res.trajectory.data if hasattr(res.trajectory, "data") else False:
+            pass
+        try:
+            th = res.trajectory["ctrl.Theta.norm"][:, j]
+            ax[2, 0].plot(t, th, lw=0.9, label=name)
+        except KeyError:
+            pass
+    for k in range(2):
+        ax[0, k].set_title(f"joint {k + 1}: |e| = |q − q_d| (rad)")
+        ax[1, k].set_title(f"joint {k + 1}: torque u (N·m)")
+    ax[2, 0].set_title("‖Θ‖ (Frobenius)")
+    ax[2, 1].axis("off")
+    ax[0, 0].legend(fontsize=7)
+    ax[2, 0].legend(fontsize=7)
+    for a in ax[-1]:
+        a.set_xlabel("t (s)")
+    fig.suptitle("Two-link robot (sheet §3.3, proposed numbers): direct adaptive T–S vs baselines")
+    fig.tight_layout()
+    p = os.path.join(out_dir, "robot_cases.png")
+    fig.savefig(p, dpi=110)
+    plt.close(fig)
+    paths.append(p)
+    return paths
+
+
+# ---------------------------------------------------------------------------- run
+def run(quick: bool = False, out_dir: Optional[str] = None, progress: bool = False) -> List[Claim]:
+    """Run the reproduction; see the module docstring and papers_repro/ordonez2001/REPORT.md."""
+    with _OneThread():
+        return _run(quick, out_dir, progress)
+
+
+def _run(quick, out_dir, progress):
+    claims: List[Claim] = []
+    results: Dict[str, object] = {"mode": "quick" if quick else "full", "dt": DT}
+    tic0 = time.perf_counter()
+
+    # F1
+    rel = claim_f1()
+    results["F1"] = rel
+    claims.append(Claim("F1", "T–S identity Σc_iμ_i/Σμ_i = θᵀ(ξ⊗z), rule-major θ (1000 random draws)",
+                        "5e-16 (sheet); pass ≤ 1e-12 rel.", f"{rel:.2g}", verdict(rel <= 1e-12)))
+    # F2
+    err = claim_f2()
+    results["F2"] = err
+    claims.append(Claim("F2", "error identity Ṡ = −ηS + B(U − U*) (SISO, rel. degree 2, random x, u, t)",
+                        "5e-15 (sheet); pass ≤ 1e-9", f"{err:.2g}", verdict(err <= 1e-9)))
+    # F3 and SISO S1–S4: one batched run (F3 judged on [0, 20] s)
+    T_s = 40.0
+    members = ["full", "f3"] if quick else ["full", "no_us", "frozen", "f3"]
+    loop, Theta_star = siso_batch(members)
+    res = loop.simulate(T_s, DT, batch=len(members), progress=progress, record=["ctrl.Theta"])
+    f3 = lyapunov_f3(res, members.index("f3"), Theta_star)
+    results["F3"] = f3
+    claims.append(Claim("F3", "zero repr. error, U_s = 0: V = S²/(2β) + ‖Θ−Θ*‖²/(2q) non-increasing (20 s)",
+                        "V 1.017→0.830 in 20 s, max step increase −1.1e-13 (sheet); pass: no increase > 1e-10",
+                        f"V {f3['V0']:.4g}→{f3['VT']:.4g}, max step increase {f3['max_increase']:.2g}",
+                        verdict(f3["max_increase"] <= 1e-10)))
+    rms = window_rms(res, 20, 40)[:, 0]
+    mx = window_max(res, 35, 40)[:, 0]
+    umax = window_max(res, 0, 40, "u")[:, 0]
+    results["S"] = {"members": members, "rms_20_40": rms.tolist(), "max_35_40": mx.tolist(), "umax": umax.tolist()}
+    if not quick:
+        fl = ClosedLoop(SisoNormalForm(), FeedbackLinearization(2.0, 2.0), reference=AnalyticSines(1.0, 1.0))
+        rfl = fl.simulate(T_s, DT, batch=1, progress=progress)
+        rms_fl = window_rms(rfl, 20, 40)[0, 0]
+        results["S"]["fl_rms_20_40"] = rms_fl
+    claims.append(Claim("S1", "SISO §3.1 full scheme: asymptotic-type tracking (RMS e on [20,40])",
+                        "7.1e-4, max|e| [35,40] 1.05e-3, |u| ≤ 1.6 (sheet); pass ≤ 3e-3",
+                        f"{rms[0]:.3g}; max|e| [35,40] {mx[0]:.3g}; max|u| {umax[0]:.3g}", verdict(rms[0] <= 3e-3)))
+    if quick:
+        for cid, txt, pv in [("S2", "SISO without U_s still learns, but is worse", "4.6e-3; pass ≥ full, ≤ 2e-2"),
+                             ("S3", "SISO without learning (θ ≡ 0, U_s only) is much worse", "2.3e-2; pass ≥ 5× full"),
+                             ("S4", "exact feedback linearisation benchmark", "≈5e-14; pass < 1e-8")]:
+            claims.append(Claim(cid, txt, pv, "not run in quick mode", "FULL ONLY"))
+    else:
+        claims.append(Claim("S2", "SISO without U_s still learns, but is worse (RMS [20,40])",
+                            "4.6e-3, max last 5 s 4.0e-3 (sheet); pass ≥ full, ≤ 2e-2",
+                            f"{rms[1]:.3g}; max|e| [35,40] {mx[1]:.3g}", verdict(rms[0] <= rms[1] <= 2e-2)))
+        claims.append(Claim("S3", "SISO without learning (θ ≡ 0, U_s only) is much worse (RMS [20,40])",
+                            "2.3e-2 (sheet); pass ≥ 5× full", f"{rms[2]:.3g} ({rms[2] / rms[0]:.3g}× full)",
+                            verdict(rms[2] >= 5 * rms[0])))
+        claims.append(Claim("S4", "exact feedback linearisation benchmark (RMS [20,40])", "≈5e-14; pass < 1e-8",
+                            f"{rms_fl:.2g}", verdict(rms_fl < 1e-8)))
+
+    # MIMO M1–M2
+    if quick:
+        claims.append(Claim("M1", "MIMO §3.2 full scheme (RMS e1, e2 on [35,40])", "8.7e-4, 2.4e-3; pass both ≤ 1e-2",
+                            "not run in quick mode", "FULL ONLY"))
+        claims.append(Claim("M2", "MIMO without U_s is worse, per channel", "1.07e-2, 8.3e-3; pass worse than M1",
+                            "not run in quick mode", "FULL ONLY"))
+    else:
+        res = mimo_loop(use_Us=[1, 0], learn=[1, 1]).simulate(40.0, DT, batch=2, progress=progress)
+        rm = window_rms(res, 35, 40)
+        umax = window_max(res, 0, 40, "u").max(1)
+        results["M"] = {"rms_35_40": rm.tolist(), "umax": umax.tolist()}
+        claims.append(Claim("M1", "MIMO §3.2 full scheme (RMS e1/e2 on [35,40])",
+                            "8.7e-4/2.4e-3, max|u| 5.3 (sheet); pass both ≤ 1e-2",
+                            f"{_fmt(rm[0])}; max|u| {umax[0]:.3g}", verdict(bool((rm[0] <= 1e-2).all()))))
+        claims.append(Claim("M2", "MIMO without U_s is worse than M1, judged per channel (RMS [35,40])",
+                            "1.07e-2/8.3e-3 (sheet); pass each channel > M1", _fmt(rm[1]),
+                            verdict(bool((rm[1] > rm[0]).all()))))
+
+    # Robot R1–R4
+    robot_figs: Dict[str, object] = {}
+    if quick:
+        T_r = 20.0
+        res = robot_loop().simulate(T_r, DT, batch=1, progress=progress)
+        rr = window_rms(res, 15, 20)[0]
+        var = theta_variation(res, 10, 20)[0]
+        th = theta_norm(res, 20.0)[0]
+        results["R1_quick"] = {"rms_15_20": rr.tolist(), "theta_var_10_20": var, "theta_20": th}
+        claims.append(Claim("R1", "robot §3.3 full scheme, shortened (T = 20 s): RMS e1/e2 on [15,20], "
+                                  "‖Θ‖ change over [10,20]",
+                            "full run: 2.2e-3/1.4e-3 on [35,40], ‖Θ‖ 102.6–103.2 (sheet); "
+                            "quick pass: RMS ≤ 1e-2 per joint, ‖Θ‖ change < 5 %",
+                            f"{_fmt(rr)}; ‖Θ‖ change {100 * var:.2g} % (‖Θ(20)‖ = {th:.4g})",
+                            verdict(bool((rr <= 1e-2).all()) and var < 0.05)))
+        for cid, txt, pv in [("R2", "robot baselines: full ≤ 0.05 × PD per joint", "PD 0.41/0.135 vs full 2.2e-3/1.4e-3"),
+                             ("R3", "learning-rate sensitivity, monotone in Q ∈ {20, 100, 400}",
+                              "0.054/0.018, 3.4e-3/2.1e-3, 7e-4/8e-4"),
+                             ("R4", "integrator independence (dt halved)", "< 0.1 %; pass < 1 %")]:
+            claims.append(Claim(cid, txt, pv, "not run in quick mode", "FULL ONLY"))
+    else:
+        Qs = [100.0, 100.0, 100.0, 20.0, 400.0]
+        res = robot_loop(Q=torch.tensor(Qs), use_Us=[1, 0, 1, 1, 1], learn=[1, 1, 0, 1, 1]).simulate(
+            40.0, DT, batch=5, progress=progress)
+        r_late = window_rms(res, 35, 40)
+        r_mid = window_rms(res, 20, 40)
+        mx = window_max(res, 35, 40)
+        var = theta_variation(res, 20, 40)
+        th = {a: theta_norm(res, a).tolist() for a in (5.0, 10.0, 40.0)}
+        t = res.trajectory.t
+        late = t > 10
+        u = res.trajectory["u"]
+        u_rng = [[float(u[late, 0, k].min()), float(u[late, 0, k].max())] for k in range(2)]
+        peak = window_max(res, 0, 1, "u")[0]
+        pd = robot_baseline_loop("pd").simulate(40.0, DT, batch=1, progress=progress)
+        ct = robot_baseline_loop("ct").simulate(40.0, DT, batch=1, progress=progress)
+        r_pd = window_rms(pd, 35, 40)[0]
+        r_ct = window_rms(ct, 35, 40)[0]
+        robot_figs = {"full": (res, 0), "adapt_only (U_s = 0)": (res, 1), "frozen (θ ≡ 0)": (res, 2),
+                      "PD(50, 15)": (pd, 0), "computed torque": (ct, 0)}
+        results["R"] = {"rms_35_40": r_late.tolist(), "rms_20_40": r_mid.tolist(), "max_35_40": mx.tolist(),
+                        "theta_var_20_40": var.tolist(), "theta_norm": th, "u_range_t_gt_10": u_rng,
+                        "peak_u_first_s": peak.tolist(), "pd_rms_35_40": r_pd.tolist(),
+                        "ct_rms_35_40": r_ct.tolist(), "members": ["full", "adapt_only", "frozen", "Q=20", "Q=400"],
+                        "rms_full_run": [float(v) for v in res.metrics()["rms_error"]]}
+        claims.append(Claim("R1", "robot §3.3 full scheme: bounded, errors decaying (RMS e1/e2 [35,40]; ‖Θ‖ "
+                                  "change over [20,40])",
+                            "2.2e-3/1.4e-3 ([20,40]: 3.6e-3/2.0e-3), ‖Θ‖ 102.6–103.2 (sheet); pass RMS ≤ 1e-2 "
+                            "per joint, ‖Θ‖ change < 5 %",
+                            f"{_fmt(r_late[0])} ([20,40]: {_fmt(r_mid[0])}); ‖Θ‖ {th[10.0][0]:.4g}→"
+                            f"{th[40.0][0]:.4g}, change {100 * var[0]:.2g} %; peak |u| first s {_fmt(peak)}",
+                            verdict(bool((r_late[0] <= 1e-2).all()) and var[0] < 0.05)))
+        claims.append(Claim("R2", "robot baselines (RMS e1/e2 [35,40]); pass full ≤ 0.05 × PD per joint",
+                            "adapt_only 2.6e-3/2.4e-3, frozen 1.52/0.26, PD 0.41/0.135, CT ~1e-13 (sheet)",
+                            f"adapt_only {_fmt(r_late[1])}, frozen {_fmt(r_late[2])}, PD {_fmt(r_pd)}, "
+                            f"CT {_fmt(r_ct)}", verdict(bool((r_late[0] <= 0.05 * r_pd).all()))))
+        # R3: Q sweep from the same batch (window [25, 30]; the run to 30 s is the sheet's T = 30 s run)
+        r3 = window_rms(res, 25, 30)
+        rl5 = robot_loop(lam=5.0, eta=5.0).simulate(30.0, DT, batch=1, progress=progress)
+        r5 = window_rms(rl5, 25, 30)[0]
+        seq = np.stack([r3[3], r3[0], r3[4]])  # Q = 20, 100, 400
+        mono = bool((np.diff(seq, axis=0) < 0).all())
+        results["R3"] = {"Q20": r3[3].tolist(), "Q100": r3[0].tolist(), "Q400": r3[4].tolist(),
+                         "lam_eta_5_Q100": r5.tolist()}
+        claims.append(Claim("R3", "learning rate: RMS e1/e2 [25,30] improves monotonically with Q ∈ {20, 100, 400}",
+                            "0.054/0.018, 3.4e-3/2.1e-3, 7e-4/8e-4 (sheet)",
+                            f"Q=20 {_fmt(r3[3])}, Q=100 {_fmt(r3[0])}, Q=400 {_fmt(r3[4])}; λ=η=5, Q=100: {_fmt(r5)}",
+                            verdict(mono)))
+        # R4: dt halved
+        half = robot_loop().simulate(40.0, DT / 2, batch=1, progress=progress)
+        r_half = window_rms(half, 35, 40)[0]
+        rel = np.abs(r_half - r_late[0]) / r_late[0]
+        results["R4"] = {"dt": DT, "rms_dt": r_late[0].tolist(), "rms_dt_half": r_half.tolist(), "rel": rel.tolist()}
+        claims.append(Claim("R4", f"integrator independence: RMS e1/e2 [35,40] at dt = {DT / 2:g} vs {DT:g} s",
+                            "< 0.1 % (sheet, 5e-4 vs 1e-3); pass < 1 %", f"change {_fmt(100 * rel)} %",
+                            verdict(bool((rel < 0.01).all()))))
+        # INFO: other networks in place of the T–S system
+        cmp = {}
+        for kind in ("rbf", "mlp"):
+            rk = robot_loop(kind).simulate(40.0, DT, batch=1, progress=progress)
+            cmp[kind] = {"rms_35_40": window_rms(rk, 35, 40)[0].tolist(),
+                         "theta_40": float(theta_norm(rk, 40.0)[0]),
+                         "umax": window_max(rk, 0, 40, "u")[0].tolist(), "diverged": bool(rk.diverged[0])}
+        results["networks"] = cmp
+        claims.append(Claim("INFO-NET", "robot, other adaptive elements (same law, z, Q, D): RMS e1/e2 [35,40]",
+                            "not in the source",
+                            f"T–S {_fmt(r_late[0])}; RBF(25 Gaussians + bias) {_fmt(cmp['rbf']['rms_35_40'])}; "
+                            f"MLP(25 tanh, outer layer) {_fmt(cmp['mlp']['rms_35_40'])}", "INFO"))
+    results["wall_s"] = time.perf_counter() - tic0
+    if out_dir:
+        import json
+
+        os.makedirs(out_dir, exist_ok=True)
+        if robot_figs:
+            results["figures"] = _figures(out_dir, robot_figs)
+        with open(os.path.join(out_dir, f"results_{results['mode']}.json"), "w") as fh:
+            json.dump(results, fh, indent=2, default=float)
+    return claims
