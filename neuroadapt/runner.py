@@ -24,7 +24,7 @@ import sys
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Callable, Dict, Iterator, List, Optional, Sequence
+from typing import Callable, Dict, Iterator, Optional, Sequence
 
 import numpy as np
 
@@ -304,7 +304,7 @@ def run_demo(out_dir="neuroadapt-demo", progress: Optional[bool] = None, figures
     Writes ``control.png`` (each member's control, full run and a zoom), ``run.png``,
     ``config.yaml`` (runnable with ``neuroadapt run``), ``metrics.json`` and ``trajectory.npz``.
     """
-    from .viz import member_labels, plot_control_comparison, run_title, save
+    from .viz import plot_control_comparison, run_title, save
 
     stream = stream or sys.stdout
     tic = time.perf_counter()

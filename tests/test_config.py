@@ -2,7 +2,6 @@
 resolved configs round-trip, per-member values make one batched sweep, users' blocks plug in."""
 from __future__ import annotations
 
-import copy
 import inspect
 from pathlib import Path
 

@@ -8,7 +8,6 @@ law and run settings so that the PNG reads without the config beside it.
 """
 from __future__ import annotations
 
-import math
 import textwrap
 from typing import Dict, List, Mapping, Optional, Sequence
 
