@@ -14,10 +14,13 @@ Mode codes: 0 min–max (Sim 1), 1 gradient on the NLP model, 2 linear (Sim 2), 
 from __future__ import annotations
 
 import math
+import os
 
 import numpy as np
 
-try:  # optional accelerator
+try:  # optional accelerator; NEUROADAPT_NO_NUMBA=1 forces the plain-Python path
+    if os.environ.get("NEUROADAPT_NO_NUMBA"):
+        raise ImportError("disabled by NEUROADAPT_NO_NUMBA")
     import numba as _numba
     HAVE_NUMBA = True
 except Exception:  # pragma: no cover - depends on the environment
@@ -143,16 +146,16 @@ def _run(p, y, T, dt, windows, wstats, rec_every, rec_t0, rec_t1, rec, lyap_on, 
     """Integrate from t = 0 to T.  ``windows`` (W, 2) seconds; ``wstats`` (W, 6):
     max|e|, max|e_F|, Σe_F², count, max|u|, Σe².  ``rec`` (R, 2, 4): t, e, u, e_F for the two
     record windows [rec_t0[i], rec_t1[i]].  ``lstats``: V0, max step increase, Σ increases, V_end,
-    θ̄ min, θ̄ max.  Returns the final state in ``y``."""
+    θ̄ min, θ̄ max, divergence time, time of the largest step increase.  Returns the final state in ``y``."""
     n = int(round(T / dt))
-    k1 = np.zeros(16)
-    k2 = np.zeros(16)
-    k3 = np.zeros(16)
-    k4 = np.zeros(16)
-    yt = np.zeros(NS)
+    k1 = _buf(16)
+    k2 = _buf(16)
+    k3 = _buf(16)
+    k4 = _buf(16)
+    yt = _buf(NS)
     th_true = 1.0 / (p[3] * p[3])
     beta_true = p[1] - p[0]
-    W = windows.shape[0]
+    W = len(windows)
     ridx0 = 0
     ridx1 = 0
     Vprev = 0.0
@@ -163,22 +166,22 @@ def _run(p, y, T, dt, windows, wstats, rec_every, rec_t0, rec_t1, rec, lyap_on, 
         _eval(t, y, p, k1)
         u = k1[10]; eF = k1[11]; e = k1[14]
         for w in range(W):
-            if t >= windows[w, 0] and t <= windows[w, 1]:
-                if abs(e) > wstats[w, 0]:
-                    wstats[w, 0] = abs(e)
-                if abs(eF) > wstats[w, 1]:
-                    wstats[w, 1] = abs(eF)
-                wstats[w, 2] += eF * eF
-                wstats[w, 3] += 1.0
-                if abs(u) > wstats[w, 4]:
-                    wstats[w, 4] = abs(u)
-                wstats[w, 5] += e * e
+            if t >= windows[w][0] and t <= windows[w][1]:
+                if abs(e) > wstats[w][0]:
+                    wstats[w][0] = abs(e)
+                if abs(eF) > wstats[w][1]:
+                    wstats[w][1] = abs(eF)
+                wstats[w][2] += eF * eF
+                wstats[w][3] += 1.0
+                if abs(u) > wstats[w][4]:
+                    wstats[w][4] = abs(u)
+                wstats[w][5] += e * e
         if i % rec_every == 0:
-            if t >= rec_t0[0] and t <= rec_t1[0] and ridx0 < rec.shape[0]:
-                rec[ridx0, 0, 0] = t; rec[ridx0, 0, 1] = e; rec[ridx0, 0, 2] = u; rec[ridx0, 0, 3] = eF
+            if t >= rec_t0[0] and t <= rec_t1[0] and ridx0 < len(rec):
+                rec[ridx0][0][0] = t; rec[ridx0][0][1] = e; rec[ridx0][0][2] = u; rec[ridx0][0][3] = eF
                 ridx0 += 1
-            if t >= rec_t0[1] and t <= rec_t1[1] and ridx1 < rec.shape[0]:
-                rec[ridx1, 1, 0] = t; rec[ridx1, 1, 1] = e; rec[ridx1, 1, 2] = u; rec[ridx1, 1, 3] = eF
+            if t >= rec_t0[1] and t <= rec_t1[1] and ridx1 < len(rec):
+                rec[ridx1][1][0] = t; rec[ridx1][1][1] = e; rec[ridx1][1][2] = u; rec[ridx1][1][3] = eF
                 ridx1 += 1
         if y[8] < tbmin:
             tbmin = y[8]
@@ -192,6 +195,7 @@ def _run(p, y, T, dt, windows, wstats, rec_every, rec_t0, rec_t1, rec, lyap_on, 
                 dV = V - Vprev
                 if dV > lstats[1]:
                     lstats[1] = dV
+                    lstats[7] = t
                 if dV > 0.0:
                     lstats[2] += dV
             Vprev = V
@@ -218,7 +222,15 @@ def _run(p, y, T, dt, windows, wstats, rec_every, rec_t0, rec_t1, rec, lyap_on, 
     return ridx0 + 1000000 * ridx1
 
 
+def _buf(n):
+    return [0.0] * n
+
+
 if HAVE_NUMBA:
+    def _buf(n):  # noqa: F811 - numba needs an array
+        return np.zeros(n)
+
+    _buf = _numba.njit(cache=True)(_buf)
     _sgn = _numba.njit(cache=True)(_sgn)
     _eval = _numba.njit(cache=True)(_eval)
     _lyap = _numba.njit(cache=True)(_lyap)
@@ -259,10 +271,16 @@ def simulate(p: np.ndarray, T: float, dt: float, windows, rec_windows=((0.0, 360
     rw = np.asarray(rec_windows, float)
     nrec = int(max((rw[:, 1] - rw[:, 0]).max(), 0) / (rec_every * dt)) + 2
     rec = np.zeros((nrec, 2, 4))
-    lst = np.zeros(7)
+    lst = np.zeros(8)
     lst[6] = np.nan
-    code = _run(p, y, float(T), float(dt), win, wst, int(rec_every), rw[:, 0].copy(), rw[:, 1].copy(), rec,
-                bool(lyapunov), lst)
+    if HAVE_NUMBA:
+        code = _run(p, y, float(T), float(dt), win, wst, int(rec_every), rw[:, 0].copy(), rw[:, 1].copy(), rec,
+                    bool(lyapunov), lst)
+    else:  # plain Python: lists index several times faster than numpy scalars
+        yl, wl, rl, ll = y.tolist(), wst.tolist(), rec.tolist(), lst.tolist()
+        code = _run(p.tolist(), yl, float(T), float(dt), win.tolist(), wl, int(rec_every), rw[:, 0].tolist(),
+                    rw[:, 1].tolist(), rl, bool(lyapunov), ll)
+        y[:], wst[:], rec[:], lst[:] = yl, wl, rl, ll
     n0, n1 = code % 1000000, code // 1000000
     stats = []
     for w in range(win.shape[0]):
@@ -271,5 +289,5 @@ def simulate(p: np.ndarray, T: float, dt: float, windows, rec_windows=((0.0, 360
                       "rms_eF": math.sqrt(wst[w, 2] / c), "max_u": wst[w, 4], "rms_e": math.sqrt(wst[w, 5] / c)})
     return {"windows": stats, "rec": [rec[:n0, 0], rec[:n1, 1]], "y": y,
             "lyap": {"V0": lst[0], "max_step_increase": lst[1], "sum_increase": lst[2], "V_end": lst[3],
-                     "theta_bar_min": lst[4], "theta_bar_max": lst[5]},
+                     "theta_bar_min": lst[4], "theta_bar_max": lst[5], "t_max_step_increase": lst[7]},
             "diverged_at": lst[6]}
