@@ -508,6 +508,8 @@ class BacksteppingARC(Controller):
              "robust": None if bool(self.robust.all()) else self.robust.to(dtype),
              "any_robust": bool(self.robust.any()),
              "delta": self._delta_const.to(dtype) if self._delta_const is not None else None}
+        c["k_col"] = [c["k"][:, j] for j in range(self.n)]
+        c["inv_eps_col"] = [c["inv_eps"][:, j] for j in range(self.n)]
         self._cache, self._cache_key = c, key
         return c
 
@@ -526,6 +528,17 @@ class BacksteppingARC(Controller):
         if self.modification is None:
             return None
         return self.modification(th)
+
+    @staticmethod
+    def _expand_step1(aux: dict, w: Tensor) -> dict:
+        """Step-1 bookkeeping (z, τ_1, h) from the lean step-1 values, outside the step-1 derivative."""
+        z1, om = aux["z1"], aux["om1"]
+        out = {key: v for key, v in aux.items() if key not in ("z1", "om1", "h1")}
+        out["z"] = z1.unsqueeze(1)
+        out["tau"] = w[:, :1] * z1.unsqueeze(1) * om
+        out["h"] = (aux["h1"] if "h1" in aux else torch.zeros_like(z1)).unsqueeze(1)
+        out["pvec"] = None
+        return out
 
     def _h(self, j: int, om: Tensor, gxl: Tensor, delta: Tensor, thM: Tensor) -> Tensor:
         """Robust gain ``h_j`` (B,) before the per-member mode mask: eq. (12)/(24) or ``robust_gain``."""
@@ -553,22 +566,21 @@ class BacksteppingARC(Controller):
         c = self._consts(x.dtype)
         k, inv_eps, w = c["k"], c["inv_eps"], c["w"]
         if j == 1:
+            # kept lean: every operation here is differentiated (and, for n >= 3, differentiated again)
             phi = self.model.phi(t, x)
             phi0 = self._phi0(t, x)
             th_pi = self._theta_pi(th)
             delta = c["delta"] if c["delta"] is not None else self._delta(t, x)
             z1 = x[:, 0] - Xd[:, 0]
             om = phi[:, 0]
-            a1 = Xd[:, 1] - (th_pi * om).sum(-1) - k[:, 0] * z1
+            a1 = Xd[:, 1] - (th_pi * om).sum(-1) - c["k_col"][0] * z1
             if phi0 is not None:
                 a1 = a1 - phi0[:, 0]
+            aux = {"z1": z1, "om1": om, "theta_pi": th_pi, "phi": phi, "phi0": phi0, "delta": delta}
             if c["any_robust"]:
                 h1 = self._robust_gain(c, self._h(1, om, x[:, :0], delta, c["thM"]))
-                a1 = a1 - h1 * torch.tanh(h1 * z1 * inv_eps[:, 0])
-            else:
-                h1 = torch.zeros_like(z1)
-            aux = {"z": z1.unsqueeze(1), "tau": w[:, :1] * z1.unsqueeze(1) * om, "pvec": None,
-                   "h": h1.unsqueeze(1), "theta_pi": th_pi, "phi": phi, "phi0": phi0, "delta": delta}
+                a1 = a1 - h1 * torch.tanh(h1 * z1 * c["inv_eps_col"][0])
+                aux["h1"] = h1
             return a1, aux
 
         def prev(xx, tth, XX, tt):
@@ -576,6 +588,8 @@ class BacksteppingARC(Controller):
             return a.sum(), (a, {key: v for key, v in aux_.items() if v is not None})
 
         (gx, gth, gX, gt), (a, aux) = grad(prev, argnums=(0, 1, 2, 3), has_aux=True)(x, th, Xd, t)
+        if j == 2:
+            aux = self._expand_step1(aux, w)
         phi, phi0, th_pi, delta = aux["phi"], aux.get("phi0"), aux["theta_pi"], aux["delta"]
         zj = x[:, j - 1] - a
         gxl = gx[:, : j - 1]  # ∂α_{j−1}/∂x_l, l < j
@@ -626,6 +640,8 @@ class BacksteppingARC(Controller):
         B = x.shape[0]
         tb = torch.as_tensor(t, dtype=x.dtype).expand(B).clone()
         a, aux = self._alpha(self.n, x, theta_hat, Xd, tb)
+        if self.n == 1:
+            aux = self._expand_step1(aux, self._consts(x.dtype)["w"])
         sig_u = self._sigma(tb, x)
         return a / sig_u, aux
 

@@ -1,0 +1,68 @@
+"""The yao1997 reproduction in quick mode: exit code 0, the JSON contract, the figures, the config."""
+import io
+import json
+import os
+import time
+
+import pytest
+import yaml
+
+from neuroadapt.repro import STATUSES, reproduce
+from neuroadapt.repro import yao1997
+
+SHEET_IDS = ["N1", "N2", "N3", "N4", "N5", "N6", "N7", "S1", "S2", "S3", "S4", "S5",
+             "L1", "L2", "L3", "L4", "L5", "L6", "T1", "T2", "T3"]
+ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+
+
+@pytest.fixture(scope="module")
+def quick(tmp_path_factory):
+    out = tmp_path_factory.mktemp("yao1997")
+    buf = io.StringIO()
+    tic = time.process_time()  # CPU seconds: the budget, independent of other load on a shared machine
+    code = reproduce("yao1997", quick=True, as_json=True, out_dir=str(out), progress=False, stream=buf)
+    return code, buf.getvalue(), str(out), time.process_time() - tic
+
+
+def test_quick_reproduction_exits_zero_with_the_json_contract(quick):
+    code, text, out, wall = quick
+    assert code == 0, text
+    obj = json.loads(text.strip().splitlines()[-1])
+    assert obj["paper"] == "yao1997" and obj["mode"] == "quick"
+    ids = [c["id"] for c in obj["claims"]]
+    assert ids[: len(SHEET_IDS)] == SHEET_IDS  # every claim of sheet §7.2, in the sheet's order
+    for c in obj["claims"]:
+        assert set(c) == {"id", "claim", "paper_value", "measured", "status"}
+        assert all(isinstance(v, str) for v in c.values())
+        assert c["status"] in STATUSES and c["status"] != "FAIL", c
+    status = {c["id"]: c["status"] for c in obj["claims"]}
+    assert status["N6"] == "INFO"  # the open discrepancy G8 is reported, never judged
+    assert wall < 90, f"quick mode took {wall:.1f} CPU s"
+
+
+def test_quick_reproduction_writes_the_nine_figure_analogs_and_results(quick):
+    code, text, out, wall = quick
+    figs = sorted(os.listdir(os.path.join(out, "figures")))
+    assert len(figs) == 9 and all(f.endswith(".png") for f in figs)
+    for k in range(1, 10):
+        assert any(f.startswith(f"fig{k}_") for f in figs)
+    with open(os.path.join(out, "results", "yao1997_quick.json")) as fh:
+        res = json.load(fh)
+    assert res["dt"] == yao1997.DEFAULTS["dt_quick"]
+    assert len(res["members"]) == 11  # 3 controllers × 3 cases + the two Γ/10 members of T3
+
+
+def test_config_file_matches_the_module_defaults():
+    with open(os.path.join(ROOT, "papers_repro", "yao1997", "config.yaml")) as fh:
+        cfg = yaml.safe_load(fh)
+    D = yao1997.DEFAULTS
+    c, p, r, s = cfg["controller"], cfg["plant"], cfg["reference"], cfg["sim"]
+    assert c["k"] == D["k"] and c["eps"] == D["eps"] and c["w"] == D["w"] and c["Gamma"] == D["Gamma"]
+    assert c["beta"] == D["beta"] and c["theta0"] == D["theta0"] and c["delta_bound"] == D["delta_bound"]
+    assert c["projection"]["theta_min"] == D["theta_min"] and c["projection"]["theta_max"] == D["theta_max"]
+    assert c["projection"]["eps"] == D["eps_theta"]
+    assert p["theta"] == D["theta"] and p["x0"] == D["x0"] and p["d_cases"] == D["d_cases"]
+    assert p["r1"] == D["r1"] and p["r2"] == D["r2"]
+    assert r["amplitude"] == D["yd_amplitude"] and abs(r["omega"] - D["yd_omega"]) < 1e-15
+    assert s["T"] == D["T"] and s["dt_quick"] == D["dt_quick"] and s["dt_full"] == D["dt_full"]
+    assert s["dt_series"] == D["dt_series"]
