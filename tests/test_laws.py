@@ -238,3 +238,21 @@ def test_mrac_lyapunov_function_is_non_increasing_with_exact_regressor():
     m = res.metrics()
     first = np.sqrt(ee[: len(ee) // 8].mean())
     assert m["rms_error_final"][0] < 0.1 * first, (m["rms_error_final"][0], first)
+
+
+def test_exact_mode_leaves_undamped_members_to_the_explicit_integrator():
+    """Per-member ν = [0, 0.02] with exact=True: the ν = 0 member is standard MRAC integrated by RK4 (to rounding),
+    and the OCM member agrees with explicit RK4 where RK4 is stable."""
+    def run(nu, exact):
+        net = na.GaussianRBF.grid([-2, -2], [2, 2], 5, width=0.8)
+        law = na.AdaptiveLaw(1e3, [na.Gradient(), na.OptimalControlModification(nu, exact=exact)])
+        loop = na.ClosedLoop(na.WingRock(x0=[0.0, 0.0]), na.MRAC(net, law), reference=na.SumOfSines([1.0, 0.5], [0.5, 1.3]),
+                             ref_model=na.ReferenceModel.second_order(1.0, 0.707))
+        return loop.simulate(1.0, 1e-3, batch=len(nu))
+
+    mixed = run([0.0, 0.02], True)
+    mrac = run([0.0], False)
+    ocm = run([0.02], False)
+    assert (mixed.final_state["ctrl.Theta"][0] - mrac.final_state["ctrl.Theta"][0]).abs().max().item() < 1e-12
+    d = (mixed.final_state["ctrl.Theta"][1] - ocm.final_state["ctrl.Theta"][0]).abs().max().item()
+    assert d < 1e-3 * ocm.final_state["ctrl.Theta"][0].abs().max().item(), d

@@ -63,8 +63,13 @@ def hf_fraction(signal: np.ndarray, sample_period: float, cutoff: float = 10.0, 
         return np.where(tot > 0, hi / np.where(tot > 0, tot, 1.0), 0.0)
 
 
-def compute_metrics(result, hf_cutoff: float = 10.0, weight_name: Optional[str] = None) -> dict:
-    """Metrics of a :class:`~neuroadapt.sim.SimResult` (see the module docstring)."""
+def compute_metrics(result, hf_cutoff: float = 10.0, weight_name: Optional[str] = None,
+                    hf_t_start: float = 0.0) -> dict:
+    """Metrics of a :class:`~neuroadapt.sim.SimResult` (see the module docstring).
+
+    ``hf_cutoff`` is ω_c in rad/s; ``hf_t_start`` (s) excludes an initial transient from the
+    high-frequency fractions (the error metrics always cover the whole run).
+    """
     a = result.accum
     B = len(result.diverged)
     out = {}
@@ -83,9 +88,10 @@ def compute_metrics(result, hf_cutoff: float = 10.0, weight_name: Optional[str] 
     traj = result.trajectory
     Ts = traj.sample_period
     if "u" in traj and traj.t.size > 8:
-        out["hf_fraction_u"] = hf_fraction(traj["u_cmd"] if "u_cmd" in traj else traj["u"], Ts, hf_cutoff)
+        out["hf_fraction_u"] = hf_fraction(traj["u_cmd"] if "u_cmd" in traj else traj["u"], Ts, hf_cutoff,
+                                               hf_t_start)
     if "u_ad" in traj and traj.t.size > 8:
-        out["hf_fraction_uad"] = hf_fraction(traj["u_ad"], Ts, hf_cutoff)
+        out["hf_fraction_uad"] = hf_fraction(traj["u_ad"], Ts, hf_cutoff, hf_t_start)
     wname = weight_name
     if wname is None:
         for k in ("ctrl.Theta",):

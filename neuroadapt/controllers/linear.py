@@ -16,16 +16,17 @@ from .base import Controller
 Tensor = torch.Tensor
 
 
-def lyapunov_P(A_c, Q=None) -> Tensor:
+def lyapunov_P(A_c, Q=None, field: str = "Q") -> Tensor:
     """Solution ``P = Pᵀ ≻ 0`` of ``A_cᵀ P + P A_c = −Q`` (Nguyen 2008 eq. 17); ``Q = I`` by default.
 
-    Uses :func:`scipy.linalg.solve_continuous_lyapunov`.  ``A_c`` must be Hurwitz.
+    Uses :func:`scipy.linalg.solve_continuous_lyapunov`.  ``A_c`` must be Hurwitz; ``field`` names ``Q``
+    in error messages.
     """
     A_c = as_tensor(A_c, "A_c", ndim=2)
     check_hurwitz(A_c, "A_c")
     n = A_c.shape[0]
-    Q = torch.eye(n, dtype=torch.float64) if Q is None else as_tensor(Q, "Q", ndim=2)
-    check_pd(Q, "Q")
+    Q = torch.eye(n, dtype=torch.float64) if Q is None else as_tensor(Q, field, ndim=2)
+    check_pd(Q, field)
     P = scipy.linalg.solve_continuous_lyapunov(A_c.numpy().T, -Q.numpy())
     P = 0.5 * (P + P.T)
     return torch.as_tensor(P, dtype=torch.float64)

@@ -81,7 +81,7 @@ class MRAC(Controller):
         Q = torch.eye(n, dtype=torch.float64) if self._Q is None else self._Q
         if Q.shape != (n, n):
             raise ConfigError("controller.Q", f"must be ({n}, {n}), got {tuple(Q.shape)}")
-        P = lyapunov_P(A_m, Q)
+        P = lyapunov_P(A_m, Q, field="controller.Q")
         self.register_buffer("K_x", K_x)
         self.register_buffer("K_r", K_r)
         self.register_buffer("P", P)

@@ -16,7 +16,15 @@ features ``Φ`` (``(B, m)``) and a *context* the controller provides::
   ODE ``dw/dt = s (c + w N)``, ``s = ΦᵀΓΦ``, solved exactly (exponential Euler).  This is
   the update of nguyen_ocm.md §2.5, ``θ_{k+1} = e^{−λΔt} θ_k + (1 − e^{−λΔt}) θ_target``,
   for any Γ and any number of outputs.  It keeps the equilibrium of the law exactly and is
-  stable for any ``λΔt``, where explicit RK4 needs ``λΔt < 2.78`` (OCM at very large Γ).
+  stable for any damping rate ``λΔt``, where explicit RK4 needs ``λΔt < 2.78`` (OCM at very
+  large Γ).  Its price: the coupling between the weights and the error is first order in
+  ``Δt`` (``e`` is frozen over the step), so it suits the overdamped regime it is meant for
+  (λ well above the adaptive loop's oscillation frequency).  An undamped member — every
+  damping matrix ``N`` zero, e.g. ν = 0 in a per-member ν sweep — is left to the explicit
+  integrator, where the frozen-error update would be unstable at large Γ (a member-wise mask).
+  (A splitting that integrates only the damping exactly and the gradient with RK4 was
+  rejected: with the plant in the loop it moves the law's equilibrium by a factor
+  ``λΔt e^{−λΔt}/(1 − e^{−λΔt})`` — 0.26 at λΔt = 2.25 — which biases the tracking.)
   Other terms (σ, e-modification) stay explicit.
 
 Sign convention
@@ -78,8 +86,12 @@ class LawTerm:
 
     def phi_row(self, ctx, p: int):
         """For ``phi_direction`` terms: ``(c, N)`` with ``y = Φ (c + ΦᵀΘ N)``; ``c`` (B, p) or None,
-        ``N`` (p, p) / (B, p, p) or None."""
+        ``N`` (p, p) / (B, p, p) or None (``N`` must equal :meth:`damping`)."""
         raise NotImplementedError(f"{type(self).__name__} is not of the form Φ (c + ΦᵀΘ N)")
+
+    def damping(self, p: int):
+        """The constant damping matrix ``N`` of a ``phi_direction`` term (None when it has none)."""
+        return None
 
     def describe(self) -> dict:
         return {"type": getattr(self, "type_name", type(self).__name__)}
@@ -209,6 +221,7 @@ class AdaptiveLaw:
         for t in self.terms:
             t.bind(self.const, m, p)
         self.m, self.p = m, p
+        self._mask = None
         self._bound = True
         return self
 
@@ -244,10 +257,15 @@ class AdaptiveLaw:
             raise BuildError("adaptive law used before bind(); the controller must bind it when the loop is built")
         ctx = self.context(signals)
         y = None
+        keep = None
+        if self.exact:
+            keep = 1.0 - self.exact_mask(Theta.dtype, Theta.device)  # undamped members stay explicit
         for t in self.terms:
-            if self.exact and t.phi_direction:
-                continue
             v = t(Theta, Phi, ctx)
+            if self.exact and t.phi_direction:
+                if not bool(keep.any()):
+                    continue
+                v = keep * v
             y = v if y is None else y + v
         if y is None:
             y = torch.zeros_like(Theta)
@@ -268,6 +286,24 @@ class AdaptiveLaw:
         if self.projection is not None:
             r = self.projection(Theta, r, self.gamma_apply)
         return r
+
+    def _damping(self, p: int, dtype, device) -> Tensor:
+        """Sum of the constant damping matrices ``N`` of the terms along ΓΦ, ``(1|B, p, p)``."""
+        N = torch.zeros(1, p, p, dtype=dtype, device=device)
+        for t in self.terms:
+            if t.phi_direction:
+                Ni = t.damping(p)
+                if Ni is not None:
+                    N = N + (Ni if Ni.ndim == 3 else Ni.unsqueeze(0)).to(dtype=dtype, device=device)
+        return N
+
+    def exact_mask(self, dtype=torch.float64, device="cpu") -> Tensor:
+        """Per member (``(1|B, 1, 1)``): 1 where the exact update integrates the terms along ΓΦ (some damping
+        matrix is non-zero), 0 where the member has none and stays with the explicit integrator."""
+        if self._mask is None:
+            N = self._damping(self.p, torch.float64, "cpu")
+            self._mask = (N.flatten(1).abs().amax(1) > 0).to(torch.float64).reshape(-1, 1, 1)
+        return self._mask.to(dtype=dtype, device=device)
 
     def exact_update(self, Theta: Tensor, Phi: Tensor, signals: Mapping[str, Tensor], dt: float) -> Tensor:
         """Integrate the terms along ``ΓΦ`` exactly over ``dt`` with ``e`` and ``Φ`` frozen, then apply the
@@ -310,6 +346,7 @@ class AdaptiveLaw:
             inc = dt * torch.einsum("bp,bpq->bq", rowrate, phi1)
         if self.dead_zone is not None:
             inc = inc * self.dead_zone(ctx).reshape(-1, 1)
+        inc = inc * self.exact_mask(Theta.dtype, Theta.device).reshape(-1, 1)
         Theta = Theta + GPhi.unsqueeze(2) * inc.unsqueeze(1)
         return self.post_step(Theta)
 

@@ -127,8 +127,10 @@ class OptimalControlModification(LawTerm):
         return self.nu.to(Theta.dtype) * _outer(Phi, w @ self.M.to(Theta.dtype))
 
     def phi_row(self, ctx, p):
-        nu = self.nu.reshape(-1, 1, 1)
-        return None, nu * self.M.unsqueeze(0)
+        return None, self.damping(p)
+
+    def damping(self, p):
+        return self.nu.reshape(-1, 1, 1) * self.M.unsqueeze(0)
 
     def describe(self):
         return {"type": "ocm", "nu": self.nu.reshape(-1).tolist(), "exact": self.stiff}
@@ -171,6 +173,9 @@ class OutputWeighting(LawTerm):
 
     def phi_row(self, ctx, p):
         return None, -self.R
+
+    def damping(self, p):
+        return -self.R
 
     def describe(self):
         return {"type": "output_weighting", "R": self.R.tolist()}
