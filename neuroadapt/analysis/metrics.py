@@ -12,7 +12,8 @@ Keys (each a list with one value per batch member):
 ``max_control``      max |u|
 ``tv_u``             total variation of u per second, Σ_k ‖u_k − u_{k−1}‖₁ / T
 ``hf_fraction_u``, ``hf_fraction_uad``   fraction of the mean-removed variance above ω_c (FFT)
-``weight_norm_final``  Frobenius norm of the adapted weights at the end (``ctrl.Theta``)
+``weight_norm_final``  Frobenius norm of the adapted weights at the end (``ctrl.Theta``, or ``ctrl.W`` and
+                       ``ctrl.V*`` together for an all-layer MLP)
 ``diverged``, ``diverged_time``, ``diverged_reason``
 """
 from __future__ import annotations
@@ -92,14 +93,13 @@ def compute_metrics(result, hf_cutoff: float = 10.0, weight_name: Optional[str] 
                                                hf_t_start)
     if "u_ad" in traj and traj.t.size > 8:
         out["hf_fraction_uad"] = hf_fraction(traj["u_ad"], Ts, hf_cutoff, hf_t_start)
-    wname = weight_name
-    if wname is None:
-        for k in ("ctrl.Theta",):
-            if k in result.final_state:
-                wname = k
-    if wname is not None and wname in result.final_state:
-        W = result.final_state[wname].reshape(B, -1).cpu().numpy()
-        out["weight_norm_final"] = np.linalg.norm(W, axis=1)
+    names = [weight_name] if weight_name else [k for k in ("ctrl.Theta", "ctrl.W", "ctrl.V", "ctrl.V1", "ctrl.V2")
+                                                 if k in result.final_state]
+    names = [k for k in names if k in result.final_state]
+    if names:
+        # Frobenius norm over every adapted weight tensor of the controller (Θ, or W and V of an MLP)
+        sq = sum((result.final_state[k].reshape(B, -1).cpu().numpy() ** 2).sum(1) for k in names)
+        out["weight_norm_final"] = np.sqrt(sq)
     out["diverged"] = np.asarray(result.diverged, dtype=bool)
     out["diverged_time"] = np.asarray(result.diverged_time, dtype=float)
     out["diverged_reason"] = list(result.diverged_reason)

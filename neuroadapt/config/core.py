@@ -619,7 +619,9 @@ def build(config):
         inject["law"] = _build_law(cfg["law"])
     net = inject.get("network")
     n_states = getattr(plant, "n_states", None)
-    if net is not None and n_states is not None and getattr(net, "n_inputs", n_states) != n_states:
+    feeds_other_signal = bool(cfg["controller"].get("input_signal"))
+    if net is not None and n_states is not None and not feeds_other_signal \
+            and getattr(net, "n_inputs", n_states) != n_states:
         raise ConfigError("network", f"network input size {net.n_inputs} != plant state size {n_states} "
                                      f"({cfg['network']['type']} vs {cfg['plant']['type']})")
     controller = _construct("controller", cfg["controller"], "controller", inject)

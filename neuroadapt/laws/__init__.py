@@ -1,7 +1,8 @@
-"""Adaptive laws: composable terms, projection, dead zone."""
+"""Adaptive laws: composable terms, projection, dead zone, two-layer MLP tuning."""
 from .base import AdaptiveLaw, DeadZone, LawTerm, Projection
 from .projection import BoxProjection, NormBallProjection
 from .terms import EModification, Gradient, OptimalControlModification, OutputWeighting, SigmaModification
+from .two_layer import TwoLayerLaw
 
 __all__ = ["AdaptiveLaw", "LawTerm", "Projection", "DeadZone", "Gradient", "SigmaModification", "EModification",
-           "OptimalControlModification", "OutputWeighting", "NormBallProjection", "BoxProjection"]
+           "OptimalControlModification", "OutputWeighting", "NormBallProjection", "BoxProjection", "TwoLayerLaw"]
