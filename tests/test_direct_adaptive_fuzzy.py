@@ -283,3 +283,10 @@ def test_bad_configuration_names_the_field():
     from neuroadapt.reference import Sine
     with pytest.raises(BuildError, match="derivatives"):
         ClosedLoop(MimoToy(), DirectAdaptiveFuzzy(net), reference=Sine(1.0, channels=2))
+
+
+def test_per_member_switches_must_match_the_batch_size():
+    loop = ClosedLoop(MimoToy(), DirectAdaptiveFuzzy(od.mimo_network(), use_Us=[1, 0, 1]),
+                      reference=od.robot_reference())
+    with pytest.raises(ConfigError, match="controller.use_Us"):
+        loop.simulate(0.01, 0.005, batch=2)

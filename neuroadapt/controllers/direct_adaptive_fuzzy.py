@@ -342,6 +342,10 @@ class DirectAdaptiveFuzzy(Controller):
         return {"Theta": StateDecl(tuple(self.Theta0.shape[-2:]))}
 
     def initial_state(self, batch, dtype, device):
+        for name in ("use_Us", "learn", "eta"):
+            n = getattr(self, name).shape[0]
+            if n not in (1, batch):
+                raise ConfigError(f"controller.{name}", f"has {n} per-member values but the run has {batch} members")
         return {"Theta": self.Theta0.to(dtype=dtype, device=device)}
 
     # ------------------------------------------------------------------ laws

@@ -243,43 +243,46 @@ def lyapunov_f3(res, j: int, Theta_star: Tensor, beta: float = 1.2, q: float = 2
 
 
 # ---------------------------------------------------------------------------- figures
-def _figures(out_dir: str, robot: Dict[str, object]) -> List[str]:
+def _figure(path: str, title: str, cases: Dict[str, object], channel: str = "joint") -> str:
+    """|e| per channel (log), u per channel and ‖Θ‖ for each case ``name -> (SimResult, member)``."""
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    os.makedirs(out_dir, exist_ok=True)
-    paths = []
-    fig, ax = plt.subplots(3, 2, figsize=(11, 9), sharex=True)
-    for name, (res, j) in robot.items():
-        t = res.trajectory.t
-        for k in range(2):
-            ax[0, k].semilogy(t, np.abs(res.trajectory["e"][:, j, k]) + 1e-16, lw=0.8, label=name)
-            ax[1, k].plot(t, res.trajectory["u"][:, j, k], lw=0.8, label=name)
-        if "ctrl.Theta.norm" in res.trajectory.data if hasattr(res.trajectory, "data") else False:
-            pass
+    p = next(iter(cases.values()))[0].trajectory["e"].shape[-1]
+    fig, ax = plt.subplots(3, p, figsize=(5.5 * p, 9), sharex=True, squeeze=False)
+    for name, (res, j) in cases.items():
+        tr = res.trajectory
+        for k in range(p):
+            ax[0, k].semilogy(tr.t, np.abs(tr["e"][:, j, k]) + 1e-16, lw=0.8, label=name)
+            ax[1, k].plot(tr.t, tr["u"][:, j, k], lw=0.8, label=name)
         try:
-            th = res.trajectory["ctrl.Theta.norm"][:, j]
-            ax[2, 0].plot(t, th, lw=0.9, label=name)
+            ax[2, 0].plot(tr.t, tr["ctrl.Theta.norm"][:, j], lw=0.9, label=name)
         except KeyError:
             pass
-    for k in range(2):
-        ax[0, k].set_title(f"joint {k + 1}: |e| = |q − q_d| (rad)")
-        ax[1, k].set_title(f"joint {k + 1}: torque u (N·m)")
+    for k in range(p):
+        ax[0, k].set_title(f"{channel} {k + 1}: |e| = |y − r|")
+        ax[1, k].set_title(f"{channel} {k + 1}: control u")
     ax[2, 0].set_title("‖Θ‖ (Frobenius)")
-    ax[2, 1].axis("off")
+    for k in range(1, p):
+        ax[2, k].axis("off")
     ax[0, 0].legend(fontsize=7)
-    ax[2, 0].legend(fontsize=7)
-    for a in ax[-1]:
-        a.set_xlabel("t (s)")
-    fig.suptitle("Two-link robot (sheet §3.3, proposed numbers): direct adaptive T–S vs baselines")
+    if ax[2, 0].lines:
+        ax[2, 0].legend(fontsize=7)
+    for k in range(p):
+        ax[-1, k].set_xlabel("t (s)")
+    fig.suptitle(title)
     fig.tight_layout()
-    p = os.path.join(out_dir, "robot_cases.png")
-    fig.savefig(p, dpi=110)
+    fig.savefig(path, dpi=110)
     plt.close(fig)
-    paths.append(p)
-    return paths
+    return path
+
+
+def _figures(out_dir: str, figs: Dict[str, tuple]) -> List[str]:
+    os.makedirs(out_dir, exist_ok=True)
+    return [_figure(os.path.join(out_dir, fname), title, cases, channel) for fname, (title, cases, channel)
+            in figs.items()]
 
 
 # ---------------------------------------------------------------------------- run
@@ -318,6 +321,10 @@ def _run(quick, out_dir, progress):
     rms = window_rms(res, 20, 40)[:, 0]
     mx = window_max(res, 35, 40)[:, 0]
     umax = window_max(res, 0, 40, "u")[:, 0]
+    figs: Dict[str, tuple] = {}
+    if not quick:
+        figs["siso_cases.png"] = ("SISO example (sheet §3.1, proposed): full, without U_s, without learning",
+                                  {"full": (res, 0), "without U_s": (res, 1), "without learning": (res, 2)}, "output")
     results["S"] = {"members": members, "rms_20_40": rms.tolist(), "max_35_40": mx.tolist(), "umax": umax.tolist()}
     if not quick:
         fl = ClosedLoop(SisoNormalForm(), FeedbackLinearization(2.0, 2.0), reference=AnalyticSines(1.0, 1.0))
@@ -353,6 +360,8 @@ def _run(quick, out_dir, progress):
         rm = window_rms(res, 35, 40)
         umax = window_max(res, 0, 40, "u").max(1)
         results["M"] = {"rms_35_40": rm.tolist(), "umax": umax.tolist()}
+        figs["mimo_cases.png"] = ("MIMO example (sheet §3.2, proposed): full vs without U_s",
+                                  {"full": (res, 0), "without U_s": (res, 1)}, "output")
         claims.append(Claim("M1", "MIMO §3.2 full scheme (RMS e1/e2 on [35,40])",
                             "8.7e-4/2.4e-3, max|u| 5.3 (sheet); pass both ≤ 1e-2",
                             f"{_fmt(rm[0])}; max|u| {umax[0]:.3g}", verdict(bool((rm[0] <= 1e-2).all()))))
@@ -361,7 +370,6 @@ def _run(quick, out_dir, progress):
                             verdict(bool((rm[1] > rm[0]).all()))))
 
     # Robot R1–R4
-    robot_figs: Dict[str, object] = {}
     if quick:
         T_r = 20.0
         res = robot_loop().simulate(T_r, DT, batch=1, progress=progress)
@@ -398,8 +406,10 @@ def _run(quick, out_dir, progress):
         ct = robot_baseline_loop("ct").simulate(40.0, DT, batch=1, progress=progress)
         r_pd = window_rms(pd, 35, 40)[0]
         r_ct = window_rms(ct, 35, 40)[0]
-        robot_figs = {"full": (res, 0), "adapt_only (U_s = 0)": (res, 1), "frozen (θ ≡ 0)": (res, 2),
-                      "PD(50, 15)": (pd, 0), "computed torque": (ct, 0)}
+        figs["robot_cases.png"] = (
+            "Two-link robot (sheet §3.3, proposed numbers): direct adaptive T–S vs baselines",
+            {"full": (res, 0), "adapt_only (U_s = 0)": (res, 1), "frozen (θ ≡ 0)": (res, 2), "PD(50, 15)": (pd, 0),
+             "computed torque": (ct, 0)}, "joint")
         results["R"] = {"rms_35_40": r_late.tolist(), "rms_20_40": r_mid.tolist(), "max_35_40": mx.tolist(),
                         "theta_var_20_40": var.tolist(), "theta_norm": th, "u_range_t_gt_10": u_rng,
                         "peak_u_first_s": peak.tolist(), "pd_rms_35_40": r_pd.tolist(),
@@ -438,12 +448,16 @@ def _run(quick, out_dir, progress):
                             verdict(bool((rel < 0.01).all()))))
         # INFO: other networks in place of the T–S system
         cmp = {}
+        net_cases = {"T–S": (res, 0)}
         for kind in ("rbf", "mlp"):
             rk = robot_loop(kind).simulate(40.0, DT, batch=1, progress=progress)
+            net_cases[kind.upper()] = (rk, 0)
             cmp[kind] = {"rms_35_40": window_rms(rk, 35, 40)[0].tolist(),
                          "theta_40": float(theta_norm(rk, 40.0)[0]),
                          "umax": window_max(rk, 0, 40, "u")[0].tolist(), "diverged": bool(rk.diverged[0])}
         results["networks"] = cmp
+        figs["robot_networks.png"] = ("Two-link robot: T–S vs RBF vs MLP (outer layer) as the adaptive element",
+                                      net_cases, "joint")
         claims.append(Claim("INFO-NET", "robot, other adaptive elements (same law, z, Q, D): RMS e1/e2 [35,40]",
                             "not in the source",
                             f"T–S {_fmt(r_late[0])}; RBF(25 Gaussians + bias) {_fmt(cmp['rbf']['rms_35_40'])}; "
@@ -453,8 +467,8 @@ def _run(quick, out_dir, progress):
         import json
 
         os.makedirs(out_dir, exist_ok=True)
-        if robot_figs:
-            results["figures"] = _figures(out_dir, robot_figs)
+        if figs:
+            results["figures"] = _figures(out_dir, figs)
         with open(os.path.join(out_dir, f"results_{results['mode']}.json"), "w") as fh:
             json.dump(results, fh, indent=2, default=float)
     return claims
