@@ -258,9 +258,14 @@ def _figure(path: str, title: str, cases: Dict[str, object], channel: str = "joi
             ax[0, k].semilogy(tr.t, np.abs(tr["e"][:, j, k]) + 1e-16, lw=0.8, label=name)
             ax[1, k].plot(tr.t, tr["u"][:, j, k], lw=0.8, label=name)
         try:
-            ax[2, 0].plot(tr.t, tr["ctrl.Theta.norm"][:, j], lw=0.9, label=name)
+            th = tr["ctrl.Theta.norm"][:, j]
         except KeyError:
-            pass
+            try:  # recorded in full
+                th = np.sqrt((tr["ctrl.Theta"][:, j] ** 2).reshape(len(tr.t), -1).sum(1))
+            except KeyError:
+                th = None
+        if th is not None and np.abs(th).max() > 0:
+            ax[2, 0].plot(tr.t, th, lw=0.9, label=name)
     for k in range(p):
         ax[0, k].set_title(f"{channel} {k + 1}: |e| = |y − r|")
         ax[1, k].set_title(f"{channel} {k + 1}: control u")
