@@ -36,7 +36,9 @@ The other members are unaffected.
 from __future__ import annotations
 
 import math
+import os
 import time as _time
+import types
 from dataclasses import dataclass, field
 from typing import Dict, List, Optional, Sequence
 
@@ -45,12 +47,12 @@ import torch
 
 from ..errors import BuildError, ConfigError
 from .block import Block, Signals, StateDecl, batched
+from .engine import ACC_NAMES, REASONS, CompiledChunk, RunPlan, StepProgram, compile_available, warn_once
 from .integrators import STEPPERS
+from .recorder import make_recorder
 from .trajectory import Trajectory
 
 Tensor = torch.Tensor
-
-REASONS = {0: "", 1: "non-finite state", 2: "plant state exceeded bound"}
 #: Per-member states larger than this are recorded as their Frobenius norm unless asked for by name.
 RECORD_FULL_MAX = 16
 
@@ -227,7 +229,9 @@ class ClosedLoop:
                  control_period: Optional[float] = None, delay=None, bound: float = 1e8,
                  record_every: int = 1, record: Optional[Sequence[str]] = None,
                  final_window: float = 0.2, dtype: torch.dtype = torch.float64, device="cpu",
-                 progress: Optional[bool] = None, state0: Optional[Dict[str, Tensor]] = None) -> SimResult:
+                 progress: Optional[bool] = None, state0: Optional[Dict[str, Tensor]] = None, *,
+                 compile="auto", stream_to: Optional[str] = None, stream_chunk: int = 256,
+                 chunk_steps: Optional[int] = None) -> SimResult:
         """Run the loop from t = 0 to ``T`` with step ``dt``.
 
         Parameters
@@ -250,10 +254,38 @@ class ClosedLoop:
             16 entries per member; larger states are recorded as their norm ``"<name>.norm"``).
         final_window : float
             Fraction of the run at its end over which the ``*_final`` metrics are taken.
+        dtype : torch.dtype
+            ``torch.float64`` (default) or ``torch.float32``.
+        device : str or torch.device
+            Where the run's tensors live (``"cpu"``, ``"cuda"``, ``"cuda:1"`` …); blocks are moved
+            there for the run.
         progress : bool, optional
-            Show a progress bar (default: for runs of more than 10^5 member-steps on a terminal).
+            Show a progress bar.
         state0 : dict, optional
             Initial states overriding the blocks' ``initial_state`` (same names as :meth:`state_names`).
+        compile : {"auto", True, False}
+            Engine.  ``False``: the eager engine (a Python loop over steps).  ``True``: the compiled
+            engine (:mod:`neuroadapt.sim.engine`: the step traced once and run in chunks under
+            ``torch.compile``).  ``"auto"`` (default): compiled when the run is long enough for the
+            compilation to pay (an estimated eager time above ``NEUROADAPT_COMPILE_MIN_S``, 20 s by
+            default; ``NEUROADAPT_COMPILE=1`` compiles every run, ``=0`` none).  When compilation
+            is unavailable or fails the eager engine runs instead, with one warning; both engines
+            give the same result to rounding.
+        stream_to : str, optional
+            Write the record to this ``.npz`` or ``.h5`` file in chunks instead of holding it in
+            memory; the returned trajectory reads signals from the file when asked.
+        stream_chunk : int
+            Samples buffered between writes when streaming.
+        chunk_steps : int, optional
+            Most steps one compiled call advances (default 20000); a call also ends at every
+            record instant.
+
+        Returns
+        -------
+        SimResult
+            ``info`` holds ``steps_per_s`` (steady state, compilation excluded), ``engine``
+            (``"compiled"`` or ``"eager"``), ``compile_s`` (tracing + compilation, 0 for eager),
+            ``fallback`` (why the eager engine ran instead, if it did) and ``n_steps``.
         """
         if method not in STEPPERS:
             raise ConfigError("sim.method", f"must be one of {sorted(STEPPERS)}, got {method!r}")
@@ -265,13 +297,20 @@ class ClosedLoop:
             raise ConfigError("sim.T", f"must be > 0, got {T!r}")
         if int(record_every) < 1:
             raise ConfigError("sim.record_every", f"must be >= 1, got {record_every!r}")
+        if dtype not in (torch.float64, torch.float32):
+            raise ConfigError("sim.dtype", f"must be torch.float64 or torch.float32, got {dtype!r}")
+        if compile not in ("auto", True, False):
+            raise ConfigError("sim.compile", f"must be 'auto', True or False, got {compile!r}")
         record_every = int(record_every)
         n_steps = int(round(T / dt))
         if n_steps < 1:
             raise ConfigError("sim.dt", f"dt = {dt} is larger than T = {T}")
         B = int(batch)
+        if B < 1:
+            raise ConfigError("sim.batch", f"must be >= 1, got {batch!r}")
         device = torch.device(device)
-        step_fn = STEPPERS[method]
+        if device.type == "cuda" and device.index is None and torch.cuda.is_available():
+            device = torch.device("cuda", torch.cuda.current_device())
 
         # sampling / delay
         held = control_period is not None or delay is not None
@@ -295,6 +334,67 @@ class ClosedLoop:
             d_steps = torch.zeros(B, dtype=torch.long, device=device)
         L = int(d_steps.max().item()) + 1
 
+        changes = self._cast_blocks(device, dtype)
+        try:
+            return self._run(T, dt, B, method, ns, held, d_steps, L, bound, record_every, record, final_window,
+                             dtype, device, progress, state0, compile, stream_to, stream_chunk, chunk_steps,
+                             n_steps, control_period, delay)
+        finally:
+            self._restore(changes)
+
+    def _cast_blocks(self, device: torch.device, dtype: torch.dtype) -> list:
+        """Move every tensor the blocks hold (buffers and plain attributes, laws and terms included)
+        to ``device`` and, for float32 runs, float64 tensors to float32.  Returns what to restore."""
+        changes: list = []
+        seen: set = set()
+
+        def conv(v):
+            nv = v
+            if v.device != device:
+                nv = nv.to(device)
+            if dtype == torch.float32 and v.dtype == torch.float64:
+                nv = nv.to(torch.float32)
+            if nv is not v and isinstance(v, torch.nn.Parameter):
+                nv = torch.nn.Parameter(nv, requires_grad=v.requires_grad)
+            return nv
+
+        skip = (type, types.FunctionType, types.MethodType, types.ModuleType, types.BuiltinFunctionType,
+                str, bytes, int, float, complex, bool, torch.dtype, torch.device)
+
+        def walk(obj, depth):
+            if depth > 8 or id(obj) in seen or isinstance(obj, skip):
+                return
+            seen.add(id(obj))
+            if isinstance(obj, dict):
+                items, setter = list(obj.items()), obj.__setitem__
+            elif isinstance(obj, list):
+                items, setter = list(enumerate(obj)), obj.__setitem__
+            elif hasattr(obj, "__dict__"):
+                d = vars(obj)
+                items, setter = list(d.items()), d.__setitem__
+            else:
+                return
+            for key, v in items:
+                if isinstance(v, torch.Tensor):
+                    nv = conv(v)
+                    if nv is not v:
+                        changes.append((setter, key, v))
+                        setter(key, nv)
+                else:
+                    walk(v, depth + 1)
+
+        for blk in list(self.blocks.values()) + ([self.reference] if self.reference is not None else []):
+            walk(blk, 0)
+        return changes
+
+    @staticmethod
+    def _restore(changes: list) -> None:
+        for setter, key, v in reversed(changes):
+            setter(key, v)
+
+    def _run(self, T, dt, B, method, ns, held, d_steps, L, bound, record_every, record, final_window,
+             dtype, device, progress, state0, compile, stream_to, stream_chunk, chunk_steps, n_steps,
+             control_period, delay) -> SimResult:
         with torch.no_grad():
             S0 = self.initial_state(B, dtype, device)
             if state0:
@@ -307,14 +407,10 @@ class ClosedLoop:
             disc = {key: S0[key] for key, *_ in self.disc}
             t0 = torch.zeros((), dtype=dtype, device=device)
 
-            def per_from(yv, discv):
-                per = self.unpack(yv)
-                for key, slot, name, *_ in self.disc:
-                    per[slot][name] = discv[key]
-                return per
-
             # probe evaluation: checks the wiring and finds the signal shapes
-            per = per_from(y, disc)
+            per = self.unpack(y)
+            for key, slot, name, *_ in self.disc:
+                per[slot][name] = disc[key]
             sig0 = self.outputs(t0, per, None)
             p_u = sig0["u"].shape[-1] if sig0["u"].ndim > 1 else 1
             self.derivatives(t0, per, sig0, B)  # raises on a missing derivative
@@ -324,196 +420,156 @@ class ClosedLoop:
             full = set(record or [])
             rec_names_state = []
             for key, slot, name, off, shape, size in self.cont + self.disc:
-                if size <= RECORD_FULL_MAX or key in full:
-                    rec_names_state.append((key, False))
-                else:
-                    rec_names_state.append((key, True))
+                rec_names_state.append((key, not (size <= RECORD_FULL_MAX or key in full)))
             rec_sig = [k for k, v in sig0.items() if k != "t" and isinstance(v, Tensor) and v.shape[:1] == (B,)
                        and (v[0].numel() <= RECORD_FULL_MAX or k in full)]
             for k in full:
                 if k not in S0 and k not in sig0:
                     raise ConfigError("record", f"unknown signal {k!r}; have {sorted(set(S0) | set(sig0))}")
+            rec_shapes = {}
+            for k in rec_sig:
+                shape = tuple(sig0[k].shape)
+                if k in ("u_cmd", "u_plant") and held:
+                    shape = (B, p_u) if len(shape) > 1 else shape
+                dt_k = sig0[k].dtype if sig0[k].is_floating_point() else dtype
+                rec_shapes[k] = (shape, dt_k)
 
-            n_rec = n_steps // record_every + 1
-            rec_t = np.empty(n_rec)
-            rec = {}
-
-            def rec_store(i, tval, perv, sigv):
-                rec_t[i] = tval
-                for key, as_norm in rec_names_state:
-                    slot, name = key.split(".", 1)
-                    v = perv[slot][name]
-                    if as_norm:
-                        v = torch.linalg.vector_norm(v.reshape(B, -1), dim=1)
-                        key = key + ".norm"
-                    a = v.detach().to("cpu", torch.float64).numpy()
-                    if key not in rec:
-                        rec[key] = np.empty((n_rec,) + a.shape)
-                    rec[key][i] = a
-                for k in rec_sig:
-                    a = sigv[k].detach().to("cpu", torch.float64).numpy()
-                    if k not in rec:
-                        rec[k] = np.empty((n_rec,) + a.shape)
-                    rec[k][i] = a
-
-            # accumulators (per member)
-            z = lambda: torch.zeros(B, dtype=dtype, device=device)  # noqa: E731
-            acc = {"sum_e2": z(), "max_e": z(), "sum_e2_final": z(), "max_e_final": z(), "n": z(), "n_final": z(),
-                   "sum_u2": z(), "max_u": z(), "tv_u": z(), "n_u": z()}
             k_final = int(math.ceil((1.0 - float(final_window)) * n_steps - 1e-9))
-            alive = torch.ones(B, dtype=torch.bool, device=device)
-            div_step = torch.full((B,), -1, dtype=torch.long, device=device)
-            div_reason = torch.zeros(B, dtype=torch.long, device=device)
-            u_hold = sig0["u"].reshape(B, p_u).clone()
-            u_prev = u_hold.clone()
-            buf = u_hold.unsqueeze(0).repeat(L, 1, 1)  # ring buffer of past commands
-            ar = torch.arange(B, device=device)
-            bound_t = float(bound)
+            plan = RunPlan(B=B, dtype=dtype, device=device, method=method, dt=dt, n_steps=n_steps, ns=ns,
+                           held=held, L=L, d_steps=d_steps, bound=float(bound), k_final=k_final, has_e=has_e,
+                           p_u=p_u, rec_states=rec_names_state, rec_sig=rec_sig, rec_shapes=rec_shapes)
+            prog = StepProgram(self, plan)
+            carry = prog.initial_carry(y, disc, sig0["u"].reshape(B, p_u).to(dtype))
 
-            def accumulate(k: int, sigv, u_applied, mask):
-                m = mask.to(dtype)
-                if has_e:
-                    e2 = sigv["e"].reshape(B, -1).pow(2).sum(1)
-                    en = e2.sqrt()
-                    if k >= 1:
-                        acc["sum_e2"] += m * e2
-                        acc["n"] += m
-                        acc["max_e"] = torch.where(mask, torch.maximum(acc["max_e"], en), acc["max_e"])
-                        if k >= k_final:
-                            acc["sum_e2_final"] += m * e2
-                            acc["n_final"] += m
-                            acc["max_e_final"] = torch.where(mask, torch.maximum(acc["max_e_final"], en),
-                                                             acc["max_e_final"])
-                if u_applied is not None:
-                    uu = u_applied.reshape(B, -1)
-                    acc["sum_u2"] += m * uu.pow(2).sum(1)
-                    acc["max_u"] = torch.where(mask, torch.maximum(acc["max_u"], uu.abs().amax(1)), acc["max_u"])
-                    acc["n_u"] += m
-                    if k >= 1:
-                        acc["tv_u"] += m * (uu - acc_state["u_prev"]).abs().sum(1)
-                    acc_state["u_prev"] = uu
+            # engine
+            engine, reason = self._choose_engine(compile, n_steps, B, device)
+            runner = None
+            compile_s = 0.0
+            n_rec = n_steps // record_every + 1
+            recorder = make_recorder(n_rec, stream_to, stream_chunk)
+            cap = int(chunk_steps) if chunk_steps else 20000
+            if cap < 1:
+                raise ConfigError("sim.chunk_steps", f"must be >= 1, got {chunk_steps!r}")
 
-            acc_state = {"u_prev": u_prev}
+            def eager_run(k0, k1, c):
+                for k in range(k0, k1):
+                    c = prog.step(k, k0, c)
+                return c
 
-            show = progress if progress is not None else False
             bar = None
-            if show is None or show:
+            if progress:
                 try:
                     from tqdm.auto import tqdm
                     bar = tqdm(total=n_steps, unit="step", desc="simulate", leave=False)
                 except Exception:  # pragma: no cover
                     bar = None
 
-            tic = _time.perf_counter()
-            for k in range(n_steps):
-                t = t0 + k * dt
-                # --- stage 1 signals at t_k (also used for recording, metrics and exact updates)
-                per = per_from(y, disc)
-                sig1 = self.outputs(t, per, None)
-                sample = (k % ns) == 0
-                if held:
-                    if sample:
-                        u_hold = sig1["u"].reshape(B, p_u)
-                    if L > 1:
-                        buf[k % L] = u_hold
-                        u_now = buf[(k - d_steps) % L, ar]
+            def to_np(v):
+                return v.detach().to("cpu", torch.float64).numpy()
+
+            wall = 0.0
+            steps_timed = 0
+            k = 0
+            try:
+                while k < n_steps:
+                    k1 = min((k // record_every + 1) * record_every, k + cap, n_steps)
+                    rec_now = k % record_every == 0
+                    if rec_now:
+                        st = prog.record_states(carry["y"], {key: carry["disc/" + key] for key in prog.disc_keys})
+                        st = {n: to_np(v) for n, v in st.items()}
+                    if engine == "compiled" and runner is None:
+                        tic = _time.perf_counter()
+                        try:
+                            runner = CompiledChunk(prog, carry)
+                            k1 = k + 1  # the first call compiles: one step, so its time is the compile time
+                            carry = runner(k, k1, carry)
+                            if device.type == "cuda":
+                                torch.cuda.synchronize(device)
+                        except Exception as exc:  # compilation unavailable or failed: eager, one warning
+                            runner = None
+                            engine = "eager"
+                            reason = f"{type(exc).__name__}: {str(exc).strip().splitlines()[0][:300]}" \
+                                if str(exc).strip() else type(exc).__name__
+                            warn_once("compile-failed:" + reason,
+                                      f"neuroadapt: compiled engine unavailable ({reason}); running the eager "
+                                      f"engine instead (same results, slower)")
+                            compile_s += _time.perf_counter() - tic
+                            continue
+                        compile_s += _time.perf_counter() - tic
                     else:
-                        u_now = u_hold
-                    # the plant (through the actuators) receives the held / delayed command
-                    sig1["u_cmd"] = u_now
-                    sig1["u_plant"] = u_now
-                    for slot, blk in self.blocks.items():
-                        if slot.startswith("act"):
-                            sig1.update(blk.output(t, per[slot], sig1))
-                else:
-                    u_now = None
-                new_disc = None
-                if sample and self.disc:
-                    new_disc = {}
-                    for slot, blk in self.blocks.items():
-                        for name, v in blk.discrete_update(t, per[slot], sig1).items():
-                            new_disc[f"{slot}.{name}"] = v
+                        tic = _time.perf_counter()
+                        carry = runner(k, k1, carry) if runner is not None else eager_run(k, k1, carry)
+                        if device.type == "cuda":
+                            torch.cuda.synchronize(device)
+                        wall += _time.perf_counter() - tic
+                        steps_timed += k1 - k
+                    if rec_now:
+                        st.update({s: to_np(carry["rec/" + s]) for s in rec_sig})
+                        recorder.append(k * dt, st)
+                    if bar is not None:
+                        bar.update(k1 - k)
+                    k = k1
+                if bar is not None:
+                    bar.close()
 
-                if k % record_every == 0:
-                    rec_store(k // record_every, k * dt, per, sig1)
-                accumulate(k, sig1, sig1["u_cmd"], alive)
+                # final point t_N
+                yN = carry["y"]
+                discN = {key: carry["disc/" + key] for key in prog.disc_keys}
+                per = prog.per_from(yN, discN)
+                tN = prog.time(n_steps)
+                sigN = self.outputs(tN, per, None)
+                if n_steps % record_every == 0:
+                    st = {n: to_np(v) for n, v in prog.record_states(yN, discN).items()}
+                    st.update({s: to_np(sigN[s]) for s in rec_sig})
+                    recorder.append(n_steps * dt, st)
+                acc = {n: carry["acc/" + n] for n in ACC_NAMES}
+                prog.accumulate(acc, n_steps, sigN, None, carry["alive"], carry["u_prev"])
 
-                first = [True]
+                final_state = {}
+                for key, slot, name, *_ in self.cont + self.disc:
+                    final_state[key] = per[slot][name].clone()
 
-                def f(tt, yy):
-                    if first[0]:
-                        first[0] = False
-                        return self.derivatives(tt, per, sig1, B), sig1
-                    p2 = per_from(yy, disc)
-                    s2 = self.outputs(tt, p2, u_now)
-                    return self.derivatives(tt, p2, s2, B), s2
-
-                y_new, _ = step_fn(f, t, y, dt)
-
-                if self.exact_blocks:
-                    p_new = self.unpack(y_new)
-                    for slot, blk in self.exact_blocks:
-                        upd = blk.exact_update(t, dt, p_new[slot], sig1)
-                        if upd:
-                            for key, s_, name, off, shape, size in self.cont:
-                                if s_ == slot and name in upd:
-                                    y_new[:, off:off + size] = upd[name].reshape(B, -1)
-
-                # --- divergence guard
-                bad = ~torch.isfinite(y_new).all(1)
-                reason = torch.where(bad, 1, 0)
-                if self._plant_slice is not None:
-                    a, b = self._plant_slice
-                    over = (y_new[:, a:b].abs() > bound_t).any(1) & ~bad
-                    reason = torch.where(over, 2, reason)
-                    bad = bad | over
-                newly = alive & bad
-                if bool(newly.any()):
-                    div_step = torch.where(newly, k + 1, div_step)
-                    div_reason = torch.where(newly, reason, div_reason)
-                    alive = alive & ~bad
-                    y = torch.where(alive.unsqueeze(1), y_new, y)
-                    if new_disc is not None:
-                        for key, v in new_disc.items():
-                            m = alive.reshape((B,) + (1,) * (v.ndim - 1))
-                            disc[key] = torch.where(m, v, disc[key])
-                else:
-                    y = torch.where(alive.unsqueeze(1), y_new, y) if not bool(alive.all()) else y_new
-                    if new_disc is not None:
-                        if bool(alive.all()):
-                            disc.update(new_disc)
-                        else:
-                            for key, v in new_disc.items():
-                                m = alive.reshape((B,) + (1,) * (v.ndim - 1))
-                                disc[key] = torch.where(m, v, disc[key])
-                if bar is not None and (k + 1) % 1000 == 0:
-                    bar.update(1000)
-            wall = _time.perf_counter() - tic
-            if bar is not None:
-                bar.close()
-
-            # final point t_N
-            per = per_from(y, disc)
-            tN = t0 + n_steps * dt
-            sigN = self.outputs(tN, per, None)
-            if n_steps % record_every == 0:
-                rec_store(n_steps // record_every, n_steps * dt, per, sigN)
-            accumulate(n_steps, sigN, None, alive)
-
-            final_state = {}
-            for key, slot, name, *_ in self.cont + self.disc:
-                final_state[key] = per[slot][name].clone()
+                meta = {"dt": dt, "record_every": record_every, "batch": B, "method": method, "T": T,
+                        "control_period": control_period, "held": held,
+                        "delay_steps": d_steps.cpu().tolist() if delay is not None else None,
+                        "engine": engine, "dtype": str(dtype).replace("torch.", ""), "device": str(device)}
+                traj = recorder.finish(meta)
+            except BaseException:
+                recorder.abort()
+                raise
 
         accum = {k: v.detach().cpu().numpy() for k, v in acc.items()}
         accum["T"] = np.array(T)
         accum["dt"] = np.array(dt)
         accum["has_e"] = np.array(has_e)
-        ds = div_step.cpu().numpy()
+        ds = carry["div_step"].cpu().numpy()
         dtime = np.where(ds >= 0, ds * dt, np.nan)
-        reasons = [REASONS[int(r)] for r in div_reason.cpu().numpy()]
-        meta = {"dt": dt, "record_every": record_every, "batch": B, "method": method, "T": T,
-                "control_period": control_period, "held": held,
-                "delay_steps": d_steps.cpu().tolist() if delay is not None else None}
-        traj = Trajectory(rec_t, rec, meta)
-        return SimResult(traj, accum, ds >= 0, dtime, reasons, final_state, wall,
-                         info={"n_steps": n_steps, "steps_per_s": n_steps / max(wall, 1e-12)})
+        reasons = [REASONS[int(r)] for r in carry["div_reason"].cpu().numpy()]
+        info = {"n_steps": n_steps, "steps_per_s": steps_timed / max(wall, 1e-12) if steps_timed else 0.0,
+                "engine": engine, "compile_s": compile_s, "fallback": reason if engine == "eager" else None,
+                "timed_steps": steps_timed}
+        if runner is not None:
+            info["compile_cache"] = runner.cached  # "memory", "disk" or None (compiled in this run)
+            info["trace_s"] = runner.trace_s
+        return SimResult(traj, accum, ds >= 0, dtime, reasons, final_state, wall, info=info)
+
+    @staticmethod
+    def _choose_engine(compile, n_steps: int, B: int, device: torch.device):
+        """``("compiled" | "eager", reason)``; warns once when a wanted compilation is unavailable."""
+        if compile is False:
+            return "eager", "compile=False"
+        env = os.environ.get("NEUROADAPT_COMPILE", "").lower()
+        if compile == "auto":
+            if env in ("0", "false", "no", "off"):
+                return "eager", "NEUROADAPT_COMPILE=0"
+            if env not in ("1", "true", "yes", "on"):
+                min_s = float(os.environ.get("NEUROADAPT_COMPILE_MIN_S", "20"))
+                est = n_steps * (1e-3 + 3e-6 * B) if device.type == "cpu" else n_steps * 1e-3
+                if est < min_s:
+                    return "eager", f"short run (estimated eager time {est:.3g} s < {min_s:g} s)"
+        why = compile_available(device)
+        if why is not None:
+            warn_once("compile-unavailable:" + why,
+                      f"neuroadapt: compiled engine unavailable ({why}); running the eager engine instead")
+            return "eager", why
+        return "compiled", None

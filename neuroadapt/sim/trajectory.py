@@ -3,10 +3,42 @@ from __future__ import annotations
 
 import json
 import os
+from collections.abc import Mapping
 from dataclasses import dataclass, field
 from typing import Dict, Iterator
 
 import numpy as np
+
+
+class LazySignals(Mapping):
+    """Read-only mapping ``name -> ndarray`` that reads a signal from its file on first access.
+
+    Used for streamed runs (:class:`~neuroadapt.sim.recorder.StreamRecorder`): only the
+    signals asked for are brought into memory.  ``cache=False`` re-reads on every access.
+    """
+
+    def __init__(self, path: str, names, reader, cache: bool = True):
+        self.path = path
+        self._names = list(names)
+        self._reader = reader
+        self._cache: Dict[str, np.ndarray] = {}
+        self._use_cache = cache
+
+    def __getitem__(self, name):
+        if name not in self._names:
+            raise KeyError(name)
+        if name in self._cache:
+            return self._cache[name]
+        a = self._reader(name)
+        if self._use_cache:
+            self._cache[name] = a
+        return a
+
+    def __iter__(self):
+        return iter(self._names)
+
+    def __len__(self):
+        return len(self._names)
 
 
 @dataclass
@@ -17,15 +49,17 @@ class Trajectory:
     ----------
     t : ndarray, shape (N,)
         Sample times in seconds.
-    signals : dict of str -> ndarray, each shape (N, B, ...)
+    signals : mapping of str -> ndarray, each shape (N, B, ...)
         Named signals: block states as ``"plant.x"``, ``"ref.x_m"``, ``"ctrl.Theta"``
         (or ``"ctrl.Theta.norm"`` for large states), and loop signals ``"u"``, ``"e"``, ``"r"``...
+        For a streamed run (``simulate(..., stream_to=path)``) a :class:`LazySignals`
+        mapping that reads each signal from the file when first asked for.
     meta : dict
         ``dt``, ``record_every``, ``batch`` and anything the loop recorded about the run.
     """
 
     t: np.ndarray
-    signals: Dict[str, np.ndarray]
+    signals: Mapping
     meta: dict = field(default_factory=dict)
 
     def __getitem__(self, name: str) -> np.ndarray:
@@ -42,7 +76,9 @@ class Trajectory:
 
     @property
     def batch(self) -> int:
-        return int(self.meta.get("batch", next(iter(self.signals.values())).shape[1] if self.signals else 1))
+        if "batch" in self.meta:
+            return int(self.meta["batch"])
+        return int(next(iter(self.signals.values())).shape[1]) if len(self.signals) else 1
 
     @property
     def sample_period(self) -> float:
@@ -52,24 +88,53 @@ class Trajectory:
     def to_numpy(self) -> Dict[str, np.ndarray]:
         """All arrays in one dict, ``"t"`` included."""
         out = {"t": self.t}
-        out.update(self.signals)
+        out.update({k: self.signals[k] for k in self.signals})
         return out
 
     def member(self, b: int) -> "Trajectory":
         """The trajectory of batch member ``b`` alone (batch dimension kept, of size 1)."""
-        return Trajectory(self.t, {k: v[:, b:b + 1] for k, v in self.signals.items()}, dict(self.meta, batch=1))
+        return Trajectory(self.t, {k: self.signals[k][:, b:b + 1] for k in self.signals}, dict(self.meta, batch=1))
 
     def save(self, path: str) -> None:
         """Write an ``.npz`` file (signals under their names, meta as JSON)."""
         arrays = {"t": self.t, "__meta__": np.array(json.dumps(self.meta, default=str))}
-        arrays.update({f"sig/{k}": v for k, v in self.signals.items()})
+        arrays.update({f"sig/{k}": self.signals[k] for k in self.signals})
         tmp = f"{path}.tmp.npz"
         np.savez_compressed(tmp, **arrays)
         os.replace(tmp, path)
 
     @classmethod
     def load(cls, path: str) -> "Trajectory":
+        """Read a trajectory written by :meth:`save` or streamed by a run (npz or HDF5) into memory."""
+        tr = cls.open(path)
+        return cls(tr.t, {k: tr.signals[k] for k in tr.signals}, tr.meta)
+
+    @classmethod
+    def open(cls, path: str) -> "Trajectory":
+        """Open a trajectory file lazily: ``t`` and ``meta`` now, each signal when first accessed."""
+        low = str(path).lower()
+        if low.endswith((".h5", ".hdf5")):
+            import h5py
+
+            with h5py.File(path, "r") as f:
+                meta = json.loads(f.attrs["meta"])
+                t = f["t"][()]
+                names = list(f["sig"].keys()) if "sig" in f else []
+
+            def read_h5(name):
+                with h5py.File(path, "r") as f:
+                    return f["sig/" + name][()]
+
+            n = meta.get("n_samples")
+            return cls(t if n is None else t[:n], LazySignals(path, names, read_h5), meta)
         with np.load(path, allow_pickle=False) as z:
             meta = json.loads(str(z["__meta__"]))
-            sig = {k[4:]: z[k] for k in z.files if k.startswith("sig/")}
-            return cls(z["t"], sig, meta)
+            t = z["t"]
+            names = [k[4:] for k in z.files if k.startswith("sig/")]
+
+        def read_npz(name):
+            with np.load(path, allow_pickle=False) as z:
+                return z["sig/" + name]
+
+        n = meta.get("n_samples")
+        return cls(t if n is None else t[:n], LazySignals(path, names, read_npz), meta)

@@ -1,0 +1,642 @@
+"""The stepping engine of the closed loop: one functional step, run eagerly or compiled.
+
+:class:`StepProgram` holds everything one integration step of a :class:`~neuroadapt.sim.ClosedLoop`
+does — block outputs, ZOH sampling, the per-member delay ring buffer, every RK4 stage,
+exact updates, discrete updates, the divergence guard (freeze + step + reason code) and
+the metric accumulators — as a pure function ``carry -> carry`` of tensors.  The same
+Python code serves both engines:
+
+* **eager** (the reference): the step is called in a Python loop with the step index
+  ``k`` as a Python ``int``; sampling and record instants are Python branches.
+* **compiled**: the step is traced once with ``k`` as a 0-d tensor (every branch on
+  ``k`` becomes a tensor select, so nothing recompiles per step), the block tensors it
+  reads are lifted to graph inputs, constant sub-expressions are folded, small matrix
+  products are rewritten as fusable reductions, and the traced step is run inside
+  ``torch._higher_order_ops.while_loop`` under ``torch.compile`` (inductor).  One
+  compiled call advances a whole chunk of steps (from one record instant to the
+  next, at most ``chunk_steps``); on CPU inductor's C++ wrapper runs the loop itself,
+  so there is no Python between steps.
+
+Caches
+------
+In one process, a compiled chunk is reused for every run whose traced step has the
+same graph and the same input shapes, dtypes and devices (block values are inputs,
+so changing a gain or an initial condition does not recompile).  Across processes,
+torch.compile's own caches apply: the AOTAutograd and Inductor FX-graph caches and the
+compiled C++ kernels under ``torch._inductor`` 's cache directory (by default
+``/tmp/torchinductor_<user>``); a warm start then costs the trace and the cache lookup
+only.  :func:`compile_cache_info` reports where they live.
+
+What compiles
+-------------
+A block compiles when its ``output``/``derivative``/``discrete_update``/``exact_update``
+are tensor operations whose control flow does not depend on tensor *values*.  A Python
+branch on a tensor value or ``.item()`` stops the trace; the loop then falls back to
+the eager engine with one warning (see :func:`warn_once`).  ``discrete_update`` is
+evaluated at every step in the compiled engine and selected at the sample instants,
+so it must be a pure function of its arguments.
+"""
+from __future__ import annotations
+
+import math
+import operator
+import os
+import time as _time
+import warnings
+from dataclasses import dataclass, field
+from typing import Callable, Dict, List, Optional, Sequence, Tuple
+
+import torch
+
+Tensor = torch.Tensor
+
+#: Divergence reason codes recorded per member.
+REASONS = {0: "", 1: "non-finite state", 2: "plant state exceeded bound"}
+
+ACC_NAMES = ("sum_e2", "max_e", "sum_e2_final", "max_e_final", "n", "n_final", "sum_u2", "max_u", "tv_u", "n_u")
+
+_WARNED: set = set()
+
+
+def warn_once(key: str, message: str) -> None:
+    """Emit ``message`` as a ``RuntimeWarning`` the first time ``key`` is seen in this process."""
+    if key in _WARNED:
+        return
+    _WARNED.add(key)
+    warnings.warn(message, RuntimeWarning, stacklevel=3)
+
+
+def _where(cond, a, b):
+    """``torch.where`` that also takes a Python bool (eager engine: a static branch)."""
+    if isinstance(cond, bool):
+        return a if cond else b
+    return torch.where(cond, a, b)
+
+
+def _and(a, b):
+    if isinstance(a, bool) and isinstance(b, bool):
+        return a and b
+    if isinstance(a, bool):
+        return b if a else False
+    if isinstance(b, bool):
+        return a if b else False
+    return a & b
+
+
+@dataclass
+class RunPlan:
+    """Static description of one run (what the step needs besides the state)."""
+
+    B: int
+    dtype: torch.dtype
+    device: torch.device
+    method: str
+    dt: float
+    n_steps: int
+    ns: int  # control samples every ns steps
+    held: bool
+    L: int  # ring buffer length (max delay in steps + 1)
+    d_steps: Tensor  # (B,) long
+    bound: float
+    k_final: int
+    has_e: bool
+    p_u: int
+    rec_states: List[Tuple[str, bool]] = field(default_factory=list)  # (key, as_norm)
+    rec_sig: List[str] = field(default_factory=list)
+    rec_shapes: Dict[str, Tuple[tuple, torch.dtype]] = field(default_factory=dict)
+
+
+class StepProgram:
+    """One step of a :class:`~neuroadapt.sim.ClosedLoop` as a function of a flat carry.
+
+    The carry is an ordered ``dict`` of tensors:
+
+    ``y`` (B, N) continuous state; ``disc/<key>`` discrete states; ``u_hold`` (B, p) the held
+    command and ``buf`` (L, B, p) the delay ring buffer (sampled / delayed modes); ``alive``
+    (B,) bool, ``div_step`` (B,) long (step after which a member was frozen, −1 if never),
+    ``div_reason`` (B,) long (:data:`REASONS`); ``acc/<name>`` (B,) metric accumulators and
+    ``u_prev`` (B, p); ``rec/<signal>`` the signals captured at the chunk's first step, for
+    recording.
+    """
+
+    def __init__(self, loop, plan: RunPlan):
+        from .integrators import STEPPERS
+
+        self.loop = loop
+        self.plan = plan
+        self.stepper = STEPPERS[plan.method]
+        self.ar = torch.arange(plan.B, device=plan.device)
+        self.lidx = torch.arange(plan.L, device=plan.device).reshape(plan.L, 1, 1)
+        self.cont = loop.cont
+        self.disc_keys = [d[0] for d in loop.disc]
+
+    # ------------------------------------------------------------------ helpers
+    def time(self, k):
+        P = self.plan
+        if isinstance(k, int):
+            return torch.tensor(k * P.dt, dtype=torch.float64, device=P.device).to(P.dtype)
+        return (k.to(torch.float64) * P.dt).to(P.dtype)
+
+    def per_from(self, y, disc):
+        per = self.loop.unpack(y)
+        for key, slot, name, *_ in self.loop.disc:
+            per[slot][name] = disc[key]
+        return per
+
+    def record_states(self, y, disc) -> Dict[str, Tensor]:
+        """The recorded states of a (y, disc) pair: ``{name: tensor}`` (norms for large states)."""
+        B = self.plan.B
+        per = self.per_from(y, disc)
+        out = {}
+        for key, as_norm in self.plan.rec_states:
+            slot, name = key.split(".", 1)
+            v = per[slot][name]
+            if as_norm:
+                out[key + ".norm"] = torch.linalg.vector_norm(v.reshape(B, -1), dim=1)
+            else:
+                out[key] = v
+        return out
+
+    def initial_carry(self, y0: Tensor, disc0: Dict[str, Tensor], u0: Tensor) -> Dict[str, Tensor]:
+        P = self.plan
+        B, dt_, dev = P.B, P.dtype, P.device
+        c: Dict[str, Tensor] = {"y": y0.clone()}
+        for key in self.disc_keys:
+            c["disc/" + key] = disc0[key].clone()
+        if P.held:
+            c["u_hold"] = u0.clone()
+            if P.L > 1:
+                c["buf"] = u0.unsqueeze(0).repeat(P.L, 1, 1)
+        c["alive"] = torch.ones(B, dtype=torch.bool, device=dev)
+        c["div_step"] = torch.full((B,), -1, dtype=torch.long, device=dev)
+        c["div_reason"] = torch.zeros(B, dtype=torch.long, device=dev)
+        for n in ACC_NAMES:
+            c["acc/" + n] = torch.zeros(B, dtype=dt_, device=dev)
+        c["u_prev"] = u0.clone()
+        for s in P.rec_sig:
+            shape, dtype = P.rec_shapes[s]
+            c["rec/" + s] = torch.zeros(shape, dtype=dtype, device=dev)
+        return c
+
+    # ------------------------------------------------------------------ metrics
+    def accumulate(self, acc: Dict[str, Tensor], k, sig, u_applied, mask, u_prev):
+        """Step-accurate metric accumulators (same arithmetic in both engines); returns new u_prev."""
+        P = self.plan
+        B = P.B
+        m = mask.to(P.dtype)
+        if P.has_e:
+            e2 = sig["e"].reshape(B, -1).pow(2).sum(1)
+            en = e2.sqrt()
+            g1 = k >= 1
+            gf = _and(g1, k >= P.k_final)
+            acc["sum_e2"] = _where(g1, acc["sum_e2"] + m * e2, acc["sum_e2"])
+            acc["n"] = _where(g1, acc["n"] + m, acc["n"])
+            acc["max_e"] = _where(g1, torch.where(mask, torch.maximum(acc["max_e"], en), acc["max_e"]), acc["max_e"])
+            acc["sum_e2_final"] = _where(gf, acc["sum_e2_final"] + m * e2, acc["sum_e2_final"])
+            acc["n_final"] = _where(gf, acc["n_final"] + m, acc["n_final"])
+            acc["max_e_final"] = _where(gf, torch.where(mask, torch.maximum(acc["max_e_final"], en),
+                                                        acc["max_e_final"]), acc["max_e_final"])
+        if u_applied is not None:
+            uu = u_applied.reshape(B, -1)
+            acc["sum_u2"] = acc["sum_u2"] + m * uu.pow(2).sum(1)
+            acc["max_u"] = torch.where(mask, torch.maximum(acc["max_u"], uu.abs().amax(1)), acc["max_u"])
+            acc["n_u"] = acc["n_u"] + m
+            g1 = k >= 1
+            acc["tv_u"] = _where(g1, acc["tv_u"] + m * (uu - u_prev).abs().sum(1), acc["tv_u"])
+            return uu
+        return u_prev
+
+    # ------------------------------------------------------------------ the step
+    def step(self, k, k0, c: Dict[str, Tensor]) -> Dict[str, Tensor]:
+        """Advance the carry ``c`` from step ``k`` to ``k + 1``.
+
+        ``k`` is a Python int (eager engine) or a 0-d int64 tensor (traced); ``k0`` is the
+        chunk's first step, at which the recorded signals are captured.
+        """
+        P = self.plan
+        loop = self.loop
+        B, dt = P.B, P.dt
+        traced = not isinstance(k, int)
+        t = self.time(k)
+        y = c["y"]
+        disc = {key: c["disc/" + key] for key in self.disc_keys}
+        per = self.per_from(y, disc)
+        sig1 = loop.outputs(t, per, None)
+        out = dict(c)
+        sample = True if P.ns == 1 else (k % P.ns == 0)
+        u_now = None
+        if P.held:
+            u_hold = _where(sample, sig1["u"].reshape(B, P.p_u), c["u_hold"])
+            if P.L > 1:
+                slot = k % P.L
+                if traced:
+                    buf = torch.where(self.lidx == slot, u_hold.unsqueeze(0), c["buf"])
+                else:
+                    buf = c["buf"]
+                    buf[slot] = u_hold
+                u_now = buf[(k - P.d_steps) % P.L, self.ar]
+                out["buf"] = buf
+            else:
+                u_now = u_hold
+            out["u_hold"] = u_hold
+            # the plant (through the actuators) receives the held / delayed command
+            sig1["u_cmd"] = u_now
+            sig1["u_plant"] = u_now
+            for slot_name, blk in loop.blocks.items():
+                if slot_name.startswith("act"):
+                    sig1.update(blk.output(t, per[slot_name], sig1))
+        new_disc = None
+        if self.disc_keys and sample is not False:
+            new_disc = {}
+            for slot_name, blk in loop.blocks.items():
+                for name, v in blk.discrete_update(t, per[slot_name], sig1).items():
+                    new_disc[f"{slot_name}.{name}"] = v
+
+        # record capture (signals at the chunk's first step)
+        first = k == k0
+        for s in P.rec_sig:
+            shape, dtype = P.rec_shapes[s]
+            out["rec/" + s] = _where(first, sig1[s].reshape(shape).to(dtype), c["rec/" + s])
+
+        acc = {n: c["acc/" + n] for n in ACC_NAMES}
+        out["u_prev"] = self.accumulate(acc, k, sig1, sig1["u_cmd"], c["alive"], c["u_prev"])
+        for n in ACC_NAMES:
+            out["acc/" + n] = acc[n]
+
+        stage = [True]
+
+        def f(tt, yy):
+            if stage[0]:
+                stage[0] = False
+                return loop.derivatives(tt, per, sig1, B), sig1
+            p2 = self.per_from(yy, disc)
+            s2 = loop.outputs(tt, p2, u_now)
+            return loop.derivatives(tt, p2, s2, B), s2
+
+        y_new, _ = self.stepper(f, t, y, dt)
+
+        if loop.exact_blocks:
+            p_new = loop.unpack(y_new)
+            cols = {}
+            for slot_name, blk in loop.exact_blocks:
+                upd = blk.exact_update(t, dt, p_new[slot_name], sig1)
+                if upd:
+                    for key, s_, name, off, shape, size in self.cont:
+                        if s_ == slot_name and name in upd:
+                            cols[off] = upd[name].reshape(B, -1).to(y_new.dtype)
+            if cols:
+                y_new = torch.cat([cols.get(off, y_new[:, off:off + size])
+                                   for key, s_, name, off, shape, size in self.cont], dim=1)
+
+        # --- divergence guard: freeze, flag with the step and the reason
+        bad = ~torch.isfinite(y_new).all(1)
+        reason = torch.where(bad, 1, 0)
+        if loop._plant_slice is not None:
+            a, b = loop._plant_slice
+            over = (y_new[:, a:b].abs() > P.bound).any(1) & ~bad
+            reason = torch.where(over, 2, reason)
+            bad = bad | over
+        alive = c["alive"]
+        newly = alive & bad
+        if traced:
+            out["div_step"] = torch.where(newly, k + 1, c["div_step"])
+            out["div_reason"] = torch.where(newly, reason, c["div_reason"])
+            alive = alive & ~bad
+            out["y"] = torch.where(alive.unsqueeze(1), y_new, y)
+            if new_disc is not None:
+                keep = _and(sample, alive)
+                for key, v in new_disc.items():
+                    mk = keep.reshape((B,) + (1,) * (v.ndim - 1))
+                    out["disc/" + key] = torch.where(mk, v.to(c["disc/" + key].dtype), c["disc/" + key])
+        else:
+            if bool(newly.any()):
+                out["div_step"] = torch.where(newly, k + 1, c["div_step"])
+                out["div_reason"] = torch.where(newly, reason, c["div_reason"])
+                alive = alive & ~bad
+            all_alive = bool(alive.all())
+            out["y"] = y_new if all_alive else torch.where(alive.unsqueeze(1), y_new, y)
+            if new_disc is not None:
+                for key, v in new_disc.items():
+                    v = v.to(c["disc/" + key].dtype)
+                    if all_alive:
+                        out["disc/" + key] = v
+                    else:
+                        mk = alive.reshape((B,) + (1,) * (v.ndim - 1))
+                        out["disc/" + key] = torch.where(mk, v, c["disc/" + key])
+        out["alive"] = alive
+        return out
+
+
+# ====================================================================== graph passes
+_aten = torch.ops.aten
+
+
+def _mm_small(a, b):
+    """``a @ b`` as a broadcast product + sum when the inner dimension is small or it is a
+    matrix–vector product: inductor then fuses it with its neighbours instead of calling BLAS."""
+    if a.shape[1] <= 16 or a.shape[0] == 1 or b.shape[1] == 1:
+        return (a.unsqueeze(2) * b.unsqueeze(0)).sum(1)
+    return NotImplemented
+
+
+def _bmm_small(a, b):
+    if a.shape[2] <= 16 or a.shape[1] == 1 or b.shape[2] == 1:
+        return (a.unsqueeze(3) * b.unsqueeze(1)).sum(2)
+    return NotImplemented
+
+
+def _addmm_small(c, a, b, beta=1, alpha=1):
+    if a.shape[1] <= 16 or a.shape[0] == 1 or b.shape[1] == 1:
+        return beta * c + alpha * (a.unsqueeze(2) * b.unsqueeze(0)).sum(1)
+    return NotImplemented
+
+
+def _mv_small(a, v):
+    return (a * v.unsqueeze(0)).sum(1)
+
+
+#: Decompositions applied while tracing the step.
+DECOMPOSITIONS = {_aten.mm.default: _mm_small, _aten.bmm.default: _bmm_small,
+                  _aten.addmm.default: _addmm_small, _aten.mv.default: _mv_small}
+
+_VIEW_OPS = {_aten.view.default, _aten._unsafe_view.default, _aten.reshape.default, _aten.slice.Tensor,
+             _aten.select.int, _aten.expand.default, _aten.permute.default, _aten.t.default,
+             _aten.transpose.int, _aten.squeeze.dim, _aten.squeeze.dims, _aten.squeeze.default,
+             _aten.unsqueeze.default, _aten.alias.default, _aten.diagonal.default, _aten.as_strided.default,
+             _aten.unbind.int, _aten.split.Tensor, _aten.split_with_sizes.default, _aten.detach.default}
+
+
+def _pure(target) -> bool:
+    if target is operator.getitem:
+        return True
+    if not isinstance(target, torch._ops.OpOverload):
+        return False
+    if target._schema.is_mutable:
+        return False
+    if torch.Tag.nondeterministic_seeded in target.tags:
+        return False
+    if target in (_aten.empty.memory_format, _aten.empty_strided.default, _aten.empty_like.default):
+        return False
+    return True
+
+
+def _numel(v) -> int:
+    if isinstance(v, torch.Tensor):
+        return v.numel()
+    return -1
+
+
+def lift_and_fold(gm: torch.fx.GraphModule, fold_limit: int = 4096) -> Tuple[torch.fx.GraphModule, List[Tensor]]:
+    """Turn the tensor constants of a traced step into inputs, folding constant sub-expressions.
+
+    Every ``get_attr`` tensor becomes a placeholder; every node computed from constants
+    only (transposes, dtype casts, ``c * c`` sums, Γ-scalings …) is evaluated once here,
+    contiguous, and passed as an input instead, unless it is larger than its inputs and
+    than ``fold_limit`` elements (a broadcast is cheaper to recompute than to stream).
+    Returns the rewritten module (inputs: the original placeholders, then the constants)
+    and the constant values, each a distinct contiguous tensor (no two inputs alias).
+    """
+    g = gm.graph
+    placeholders = [n for n in g.nodes if n.op == "placeholder"]
+    last = placeholders[-1]
+    values: Dict[torch.fx.Node, object] = {}
+    const_ph = []
+    for n in list(g.nodes):
+        if n.op == "get_attr":
+            val = operator.attrgetter(n.target)(gm)
+            if not isinstance(val, torch.Tensor):
+                continue
+            with g.inserting_after(last):
+                ph = g.placeholder(f"const_{len(const_ph)}")
+            last = ph
+            ph.meta.update(n.meta)
+            n.replace_all_uses_with(ph)
+            g.erase_node(n)
+            values[ph] = val
+            const_ph.append(ph)
+    const = set(const_ph)
+    for n in g.nodes:
+        if n.op != "call_function" or not _pure(n.target):
+            continue
+        ins = n.all_input_nodes
+        if not all(i in const for i in ins):
+            continue
+        val = n.meta.get("val")
+        if n.target is operator.getitem:
+            const.add(n)
+            continue
+        if not isinstance(val, torch.Tensor):
+            if isinstance(val, (tuple, list)):
+                const.add(n)
+            continue
+        lim = max([fold_limit] + [_numel(i.meta.get("val")) for i in ins])
+        if val.numel() <= lim:
+            const.add(n)
+    # evaluate the constant subgraph
+    for n in g.nodes:
+        if n in const and n.op == "call_function":
+            args = torch.fx.node.map_arg(n.args, lambda a: values[a])
+            kwargs = torch.fx.node.map_arg(n.kwargs, lambda a: values[a])
+            values[n] = n.target(*args, **kwargs)
+    boundary = [n for n in g.nodes if n in const and isinstance(values.get(n), torch.Tensor)
+                and any(u not in const for u in n.users)]
+    new_vals: List[Tensor] = []
+    last = [n for n in g.nodes if n.op == "placeholder"][-1]
+    for i, n in enumerate(boundary):
+        with g.inserting_after(last):
+            ph = g.placeholder(f"folded_{i}")
+        last = ph
+        ph.meta.update(n.meta)
+        n.replace_all_uses_with(ph, delete_user_cb=lambda u: u not in const)
+        new_vals.append(values[n])
+    # drop the now unused constant nodes and placeholders
+    g.eliminate_dead_code()
+    for ph in const_ph:
+        if not ph.users:
+            g.erase_node(ph)
+    # every input a distinct, contiguous storage (while_loop rejects aliasing inputs)
+    out_vals = []
+    storages = set()
+    for v in new_vals:
+        v = v.contiguous()
+        sid = (v.device, v.untyped_storage().data_ptr())
+        if sid in storages:
+            v = v.clone()
+            sid = (v.device, v.untyped_storage().data_ptr())
+        storages.add(sid)
+        out_vals.append(v)
+    # outputs must not alias inputs or each other
+    outn = next(n for n in g.nodes if n.op == "output")
+    new_args = []
+    used = set()
+    for a in outn.args[0]:
+        if isinstance(a, torch.fx.Node) and (a.op == "placeholder" or a.target in _VIEW_OPS or a in used):
+            with g.inserting_before(outn):
+                a = g.call_function(_aten.clone.default, (a,))
+        used.add(a)
+        new_args.append(a)
+    outn.args = (tuple(new_args),)
+    g.lint()
+    gm.recompile()
+    return gm, out_vals
+
+
+# ====================================================================== compiled runner
+_COMPILED: Dict[str, Callable] = {}
+#: Bump when the generated chunk's calling convention changes (part of the cache key).
+ENGINE_VERSION = "1"
+
+
+def _meta(v: Tensor) -> tuple:
+    return (tuple(v.shape), str(v.dtype), str(v.device), tuple(v.stride()))
+
+
+def cache_dir() -> str:
+    """Directory of the compiled-chunk cache (``NEUROADAPT_CACHE_DIR``, default ``<inductor cache>/neuroadapt``)."""
+    d = os.environ.get("NEUROADAPT_CACHE_DIR")
+    if not d:
+        try:
+            from torch._inductor.runtime.cache_dir_utils import cache_dir as _icd
+
+            d = os.path.join(_icd(), "neuroadapt")
+        except Exception:  # pragma: no cover - private API moved
+            import tempfile
+
+            d = os.path.join(tempfile.gettempdir(), "neuroadapt_cache")
+    return d
+
+
+def compile_cache_info() -> dict:
+    """What the compiled engine caches and where (see the module docstring)."""
+    d = cache_dir()
+    n = len([f for f in os.listdir(d) if f.endswith(".pt2")]) if os.path.isdir(d) else 0
+    return {"cache_dir": d, "packages_on_disk": n, "in_process_entries": len(_COMPILED)}
+
+
+def compile_available(device: torch.device) -> Optional[str]:
+    """``None`` when the compiled engine can be tried on ``device``, else the reason it cannot."""
+    if os.environ.get("NEUROADAPT_COMPILE", "").lower() in ("0", "false", "no", "off"):
+        return "disabled by NEUROADAPT_COMPILE"
+    try:
+        import torch._inductor  # noqa: F401
+        from torch._higher_order_ops import while_loop  # noqa: F401
+        from torch.fx.experimental.proxy_tensor import make_fx  # noqa: F401
+        if not hasattr(torch._inductor, "aoti_compile_and_package"):
+            return "torch._inductor.aoti_compile_and_package is not available in this torch"
+    except Exception as exc:
+        return f"torch compilation stack not importable ({type(exc).__name__}: {exc})"
+    if device.type == "cpu":
+        import shutil
+
+        cxx = os.environ.get("CXX") or shutil.which("g++") or shutil.which("c++") or shutil.which("clang++")
+        if not cxx:
+            return "no C++ compiler found for inductor's CPU backend"
+    return None
+
+
+class _Chunk(torch.nn.Module):
+    """``forward(k0, k1, *carry, *consts)``: the traced step run for k = k0 .. k1 − 1 in a while loop."""
+
+    def __init__(self, gm: torch.fx.GraphModule, n_carry: int):
+        super().__init__()
+        self.gm = gm
+        self.n_carry = n_carry
+
+    def forward(self, k0, k1, *args):
+        from torch._higher_order_ops import while_loop
+
+        n = self.n_carry
+        carry, consts = args[:n], args[n:]
+
+        def cond(k, *c):
+            return k < k1
+
+        def body(k, *c):
+            return tuple(self.gm(k, k0, *c, *consts))
+
+        out = while_loop(cond, body, (k0.clone(),) + tuple(carry))
+        return tuple(out[1:])
+
+
+class CompiledChunk:
+    """A compiled ``chunk(k0, k1, carry) -> carry`` running steps ``k0 .. k1 - 1`` of a program.
+
+    The step is traced with :func:`torch.fx.experimental.proxy_tensor.make_fx` (fake tensors, so a
+    branch on a tensor value fails the trace instead of being baked in), rewritten by
+    :func:`lift_and_fold`, exported with :func:`torch.export.export` and compiled ahead of time by
+    AOTInductor (``torch._inductor.aoti_compile_and_package``): C++ kernels and a C++ driver that
+    runs the while loop, for CPU; Triton kernels for CUDA.  Packages are kept under
+    :func:`cache_dir`, keyed by a hash of the traced graph, the input shapes/dtypes/devices, the
+    thread count and the torch version, and loaded on a later run with the same key (inductor's
+    own FX-graph cache does not take graphs with a ``while_loop``).
+    """
+
+    def __init__(self, program: StepProgram, carry0: Dict[str, Tensor]):
+        from torch.fx.experimental.proxy_tensor import make_fx
+
+        self.names = list(carry0)
+        names = self.names
+        dev = program.plan.device
+
+        def flat_step(k, k0, *vals):
+            c = dict(zip(names, vals))
+            out = program.step(k, k0, c)
+            return (k + 1,) + tuple(out[n] for n in names)
+
+        k_ex = torch.zeros((), dtype=torch.long, device=dev)
+        tic = _time.perf_counter()
+        with torch.no_grad():
+            gm = make_fx(flat_step, tracing_mode="fake", decomposition_table=DECOMPOSITIONS,
+                         _allow_non_fake_inputs=True)(k_ex, k_ex.clone(), *[carry0[n] for n in names])
+        gm, self.consts = lift_and_fold(gm)
+        self.trace_s = _time.perf_counter() - tic
+        self.n_carry = len(names)
+        import hashlib
+
+        h = hashlib.sha256()
+        for part in (ENGINE_VERSION, torch.__version__, gm.code, str(dev), str(torch.get_num_threads()),
+                     repr([_meta(carry0[n]) for n in names]), repr([_meta(v) for v in self.consts])):
+            h.update(part.encode())
+            h.update(b"\0")
+        self.key = h.hexdigest()[:32]
+        self.gm = gm
+        self.cached: Optional[str] = None
+        self.compile_s = 0.0
+        self.n_calls = 0
+        self.fn = None
+
+    def load_or_compile(self, carry: Dict[str, Tensor]) -> None:
+        """Load the package from the in-process or on-disk cache, or export and compile it."""
+        if self.key in _COMPILED:
+            self.fn, self.cached = _COMPILED[self.key], "memory"
+            return
+        d = cache_dir()
+        path = os.path.join(d, f"chunk-{self.key}.pt2")
+        tic = _time.perf_counter()
+        if not os.path.exists(path):
+            os.makedirs(d, exist_ok=True)
+            dev = carry["y"].device
+            k0 = torch.zeros((), dtype=torch.long, device=dev)
+            args = (k0, k0 + 1, *[carry[n] for n in self.names], *self.consts)
+            with torch.no_grad(), warnings.catch_warnings():
+                warnings.simplefilter("ignore")
+                ep = torch.export.export(_Chunk(self.gm, self.n_carry), args, strict=False)
+                tmp = os.path.join(d, f".chunk-{self.key}-{os.getpid()}.pt2")
+                torch._inductor.aoti_compile_and_package(ep, package_path=tmp)
+            os.replace(tmp, path)
+        else:
+            self.cached = "disk"
+        self.fn = torch._inductor.aoti_load_package(path)
+        _COMPILED[self.key] = self.fn
+        self.compile_s = _time.perf_counter() - tic
+
+    def __call__(self, k0: int, k1: int, carry: Dict[str, Tensor]) -> Dict[str, Tensor]:
+        if self.fn is None:
+            self.load_or_compile(carry)
+        dev = carry["y"].device
+        a = torch.tensor(k0, dtype=torch.long, device=dev)
+        b = torch.tensor(k1, dtype=torch.long, device=dev)
+        with torch.no_grad():
+            out = self.fn(a, b, *[carry[n] for n in self.names], *self.consts)
+        self.n_calls += 1
+        return dict(zip(self.names, out))
