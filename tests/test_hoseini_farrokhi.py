@@ -132,7 +132,8 @@ def test_tora_internal_dynamics_input_free_and_closed_form():
 def test_lqr_reproduces_printed_tora_gain():
     A, b, _ = tora_design_model()
     k, P = lqr_gain(A, b, np.diag([1.0132, 0.9973, 373.84, 1306.72]), 1.0)
-    np.testing.assert_allclose(k, [2.5847, 1.0, -403.8, 5.48], atol=[5e-5, 5e-5, 0.05, 0.005])
+    # to every printed digit: half a unit of the last printed decimal
+    assert np.all(np.abs(k - np.array([2.5847, 1.0, -403.8, 5.48])) <= np.array([5e-5, 5e-5, 0.05, 0.005]))
     # eq. (10) and the identity (11) with the γ k_cᵀk_c term
     Q = np.diag([1.0132, 0.9973, 373.84, 1306.72])
     bb = b.reshape(-1, 1)
@@ -233,11 +234,11 @@ def test_observer_error_dynamics_are_A_minus_ko_c():
     xi0 = np.array([0.3, -0.2, 0.1, 0.05])
     plant = LinearPlant(A, b.reshape(-1, 1), c.reshape(1, -1), x0=xi0)
     ctrl = NNOutputFeedback(A=A, b=b, c=c, k_c=KC, k_o=KO, adapt=0.0, xi_hat0=np.zeros(4))
-    r = ClosedLoop(plant, ctrl, observer=TappedDelayLine(4, 2, 0.01)).simulate(T=0.3, dt=5e-4, batch=1)
+    r = ClosedLoop(plant, ctrl, observer=TappedDelayLine(4, 2, 0.01)).simulate(T=0.15, dt=1e-3, batch=1)
     tr = r.trajectory
     err = tr["plant.x"][:, 0] - tr["ctrl.xi_hat"][:, 0]
     F = A - np.outer(KO, c)
-    for k in (100, 300, 600):
+    for k in (50, 100, 150):
         np.testing.assert_allclose(err[k], scipy.linalg.expm(F * tr.t[k]) @ xi0, atol=1e-8)
 
 

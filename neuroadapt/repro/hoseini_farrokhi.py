@@ -6,8 +6,9 @@ non-minimum-phase systems (flexible link, TORA).  Sheet: hoseini_farrokhi_nn_out
 parameter factors; full mode only).
 
 Step size (chosen by a convergence check, see REPORT.md): flexible link RK4 with
-``dt = 5 ms`` (quick) / ``2.5 ms`` (full), continuous control, taps every ``T_d = 10 ms``;
-``‖ξ(t)‖`` at t = 1, 2, 4 s agrees with ``dt = 1 ms`` to 3·10⁻⁴ relative.  TORA RK4 with
+``dt = 5 ms`` and the control evaluated at every stage (quick; ``‖ξ(t)‖`` at t = 5, 10, 15, 20 s
+agrees with ``dt = 1 ms`` to 10⁻³ relative), and the sheet's ``dt = 1 ms`` with a zero-order hold
+on ``u`` (full); taps every ``T_d = 10 ms``.  TORA RK4 with
 ``dt = 1 ms`` (the fast closed-loop pole −1878 rad/s gives λ dt = −1.9, inside RK4's stability
 interval; the mode is decayed within a few steps).
 """
@@ -63,8 +64,12 @@ def _sig(x: float, d: int = 3) -> str:
 
 # ---------------------------------------------------------------------------- flexible link
 def flexible_link_run(T: float = 20.0, dt: float = 5e-3, gamma_phi: float = 0.003, epsilon: float = 0.05,
-                      cases=FLEX_CASES, gamma_w: float = 0.003, k_w: float = 1.2, m: int = 10, seed: int = 0):
-    """All flexible-link cases of the sheet (§3.7, §6) as one batched run (model (c), printed gains)."""
+                      cases=FLEX_CASES, gamma_w: float = 0.003, k_w: float = 1.2, m: int = 10, seed: int = 0,
+                      control_period: Optional[float] = None):
+    """All flexible-link cases of the sheet (§3.7, §6) as one batched run (model (c), printed gains).
+
+    ``control_period=None`` evaluates the control at every RK4 stage; ``control_period=dt`` is the
+    sheet's zero-order hold (§6: Δt = 1 ms, ZOH).  A ZOH at 5 ms destabilises even the nominal loop."""
     B = len(cases)
     pf = torch.tensor([c[1] for c in cases], dtype=torch.float64)
     mf = [c[2] for c in cases]
@@ -82,7 +87,7 @@ def flexible_link_run(T: float = 20.0, dt: float = 5e-3, gamma_phi: float = 0.00
                             seed=seed)
     loop = ClosedLoop(plant, ctrl, observer=TappedDelayLine(4, 2, 0.01))
     rec = max(1, int(round(0.01 / dt)))
-    res = loop.simulate(T=T, dt=dt, batch=B, record_every=rec, bound=1e3)
+    res = loop.simulate(T=T, dt=dt, batch=B, record_every=rec, bound=1e3, control_period=control_period)
     return plant, ctrl, res
 
 
@@ -343,8 +348,9 @@ def run(quick: bool = True, out_dir: Optional[str] = None, progress: bool = Fals
     log("C1 done", time.perf_counter() - tic)
 
     # ---- flexible link batched run (C2–C6, C8)
-    dt = 5e-3 if quick else 2.5e-3
-    plant, ctrl, res = flexible_link_run(T=20.0, dt=dt)
+    # quick: RK4 5 ms, control at every stage (agrees with 1 ms to 1e-3); full: the sheet's 1 ms with ZOH
+    dt = 5e-3 if quick else 1e-3
+    plant, ctrl, res = flexible_link_run(T=20.0, dt=dt, control_period=None if quick else dt)
     fl, xi = _flex_analysis(plant, ctrl, res, FLEX_CASES)
     log("flexible link done", time.perf_counter() - tic)
     n = fl["nominal LQR+obs"]
@@ -356,9 +362,16 @@ def run(quick: bool = True, out_dir: Optional[str] = None, progress: bool = Fals
                         f" (xi_hat(0)=0: left region at t={_sig(z['t_fail'])} s)", verdict(ok2)))
     p = fl["nominal proposed"]
     ok3 = (not p["diverged"]) and p["max_norm"] < 10 and p["final_norm"] <= 0.1 and p["max_tau"] <= 2
-    claims.append(Claim("C3", "flexible link nominal, proposed converges", "bounded, |xi(20)|<=0.1, max|tau|<=2",
-                        f"max|xi|={_sig(p['max_norm'])}, |xi(20)|={_sig(p['final_norm'])}, max|tau|={_sig(p['max_tau'])}",
-                        verdict(ok3)))
+    meas3 = f"max|xi|={_sig(p['max_norm'])}, |xi(20)|={_sig(p['final_norm'])}, max|tau|={_sig(p['max_tau'])}"
+    if quick:
+        # the σ-modification residual at 20 s depends on the hold (0.138 continuous, 0.038 with the 1 ms ZOH):
+        # judged only under the sheet's setting, in full mode
+        claims.append(Claim("C3", "flexible link nominal, proposed converges", "bounded, |xi(20)|<=0.1, max|tau|<=2",
+                            meas3 + " (continuous control; judged with the sheet's 1 ms ZOH in full mode)",
+                            "FULL ONLY"))
+    else:
+        claims.append(Claim("C3", "flexible link nominal, proposed converges", "bounded, |xi(20)|<=0.1, max|tau|<=2",
+                            meas3 + " (1 ms ZOH)", verdict(ok3)))
     va, vb = fl["VA LQR+obs"], fl["VB LQR+obs"]
     ok4 = all(v["t_fail"] is not None and v["t_fail"] <= 5.0 for v in (va, vb))
     claims.append(Claim("C4", "flexible link 20 %, LQR+obs leaves the region within 5 s (VA and VB)",
