@@ -189,8 +189,8 @@ def test_acceleration_error_obeys_eq99_with_the_damage_uncertainty():
     f = plant.uncertainty(x, sig["u"])
     rhs = -sig["e"] @ ctrl.K_p.T - s_ctrl["xi"] @ ctrl.K_i.T - sig["u_ad"] + f
     assert torch.allclose(xdot - xmdot, rhs, atol=1e-10)
-    # and u_ad = Θᵀ[x; u_prev; z; 1]
-    phi = torch.cat([x[:, :3], s_ctrl["u_prev"], x[:, 3:], torch.ones(2, 1, dtype=F64)], 1)
+    # and u_ad = Θᵀ[x; z; 1; u_prev]
+    phi = torch.cat([x, torch.ones(2, 1, dtype=F64), s_ctrl["u_prev"]], 1)
     assert torch.allclose(sig["u_ad"], torch.einsum("bm,bmp->bp", phi, s_ctrl["Theta"]))
 
 
@@ -200,7 +200,7 @@ def test_dynamic_inversion_controller_rejects_misfits():
                       ref_model=na.ReferenceModel(-np.eye(2), np.eye(2)))
     with pytest.raises(ConfigError):
         DynamicInversionController(omega=[3.5, -1.0, 2.0])
-    assert AffineFeatures(8).n_features == 9
+    assert AffineFeatures(5).n_features == 6
 
 
 # ============================================================================ E1 analytics

@@ -7,7 +7,7 @@ minus sign:
 
     desired acceleration   ẋ_d = ẋ_m − K_p ε − K_i ∫ε dt − u_ad                     (97)
     dynamic inversion      u   = B⁻¹ (ẋ_d − A x − G z)                                  (98)
-    adaptive signal        u_ad = Θᵀ Φ,  Φ = φ([x; u_{k−1}; z])                         (97)
+    adaptive signal        u_ad = Θᵀ Φ,  Φ = [φ(x, z); u_{k−1}]                         (97)
     error system           e = [∫ε; ε],  de/dt = A_c e − b (u_ad − f)                   (100–103)
                            A_c = [[0, I], [−K_i, −K_p]],  b = [0; I]
     Lyapunov               A_cᵀ P + P A_c = −Q,  Q = 2 I                                (104)
@@ -43,8 +43,9 @@ Tensor = torch.Tensor
 class AffineFeatures(Approximator):
     """Features ``φ(v) = [v; 1]`` (``n_inputs + 1``): a linear-in-the-inputs network with bias.
 
-    With ``v = [x; u; z]`` this is the regressor ``Φ = [xᵀ uᵀ zᵀ]ᵀ`` of Nguyen 2008 eq. (97), the
-    trailing 1 standing in for the trim vector.
+    On the aircraft state ``v = [x; z]``, with the previous command appended by
+    :class:`DynamicInversionController`, this is the regressor ``Φ = [xᵀ uᵀ zᵀ]ᵀ`` of Nguyen 2008
+    eq. (97), the 1 standing in for the trim vector.
     """
 
     def __init__(self, n_inputs: int, bias: bool = True):
@@ -104,9 +105,11 @@ class DynamicInversionController(Controller):
     law : AdaptiveLaw, optional
         Adaptive law of the augmentation; ``None`` is the PI + dynamic inversion baseline alone.
     network : Approximator, optional
-        Features of ``v = [x; u_{k−1}; z]`` (``n_x + n_u + n_z`` inputs); default
-        :class:`AffineFeatures` (``Φ = [x; u_{k−1}; z; 1]``).  The previous-sample command is used
-        to avoid an algebraic loop.
+        Features ``φ`` of the plant measurement (rates and trim state; ``n_inputs`` = the plant's state
+        size); default :class:`AffineFeatures` (``φ = [x; z; 1]``).
+    command_features : bool
+        Append the previous-sample command to the features, ``Φ = [φ; u_{k−1}]`` (eq. 97's
+        ``Φ = [x; u; z]``; the previous sample avoids an algebraic loop).  Default True.
     omega : (k,), optional
         Axis bandwidths ω_j (rad/s) giving ``k_p = 2ζω``, ``k_i = ω²`` (default
         ``(3.5, 2.5, 2.0)``, roll, pitch, yaw); ignored when ``K_p`` and ``K_i`` are given.
@@ -134,7 +137,8 @@ class DynamicInversionController(Controller):
 
     def __init__(self, law: Optional[AdaptiveLaw] = None, network: Optional[Approximator] = None,
                  omega: Sequence[float] = (3.5, 2.5, 2.0), zeta: float = 1.0 / math.sqrt(2.0), K_p=None, K_i=None,
-                 Q=None, A=None, B=None, G=None, rate_index=None, trim_index=None, augment=True, Theta0=None):
+                 Q=None, A=None, B=None, G=None, rate_index=None, trim_index=None, augment=True, Theta0=None,
+                 command_features: bool = True):
         super().__init__()
         if law is not None and not isinstance(law, AdaptiveLaw):
             raise ConfigError("law", f"expected an AdaptiveLaw or None, got {type(law).__name__}")
@@ -164,6 +168,7 @@ class DynamicInversionController(Controller):
         self._trim_index = trim_index
         self._augment = augment
         self._Theta0 = None if Theta0 is None else as_tensor(Theta0, "controller.Theta0")
+        self.command_features = bool(command_features)
 
     # ------------------------------------------------------------------ build
     @property
@@ -204,10 +209,9 @@ class DynamicInversionController(Controller):
         if B.shape[0] != B.shape[1] or abs(torch.linalg.det(B).item()) < 1e-12:
             raise BuildError(f"controller: dynamic inversion (eq. 98) needs an invertible square B, got {B.tolist()}")
         n_u = B.shape[1]
-        net = self._network if self._network is not None else AffineFeatures(k + n_u + len(ti))
-        if net.n_inputs != k + n_u + len(ti):
-            raise ConfigError("network", f"input size {net.n_inputs} != {k + n_u + len(ti)} "
-                                         f"(rates {k} + previous command {n_u} + trim state {len(ti)})")
+        net = self._network if self._network is not None else AffineFeatures(plant.n_states)
+        if net.n_inputs != plant.n_states:
+            raise ConfigError("network", f"input size {net.n_inputs} != the plant's state size {plant.n_states}")
         self.network = net
         self.ri, self.ti = list(ri), list(ti)
         self.register_buffer("A_nom", A)
@@ -220,7 +224,7 @@ class DynamicInversionController(Controller):
         self.register_buffer("P", self.P_)
         self.register_buffer("Q", self._Q)
         self.n_u = n_u
-        m = net.n_features
+        m = net.n_features + (n_u if self.command_features else 0)
         if self.law is not None:
             self.law.bind({"P": self.P, "B": self.b, "A_c": self.A_c, "Q": self.Q}, {"e"}, m, k,
                           owner="DynamicInversionController")
@@ -281,7 +285,9 @@ class DynamicInversionController(Controller):
         out = {"e": eps, "e_pi": torch.cat([xi, eps], dim=1)}
         xd = x_m @ c["AmT"] + r @ c["BmT"] - eps @ c["KpT"] - xi @ c["KiT"]
         if self.law is not None:
-            phi = self.network.features(torch.cat([x, s["u_prev"], z], dim=1))
+            phi = self.network.features(xs)
+            if self.command_features:
+                phi = torch.cat([phi, s["u_prev"]], dim=1)
             u_ad = torch.bmm(phi.unsqueeze(1), s["Theta"]).squeeze(1)
             if not self._all_aug:
                 u_ad = u_ad * c["aug"]
