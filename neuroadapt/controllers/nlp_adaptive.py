@@ -286,8 +286,13 @@ class NLPAdaptiveController(Controller):
             if self.dg is not None:
                 def dfp(_, p):
                     return -(self.dg(p) * x).sum(-1)
-            a, w = minmax_scalar(fp, None, ph, self.p_bounds[0], self.p_bounds[1], sig_p,
-                                 curvature=self.p_curvature if not callable(self.p_curvature) else self.p_curvature(x),
+            # the declared curvature is that of G in p; f_p = −G has the opposite one
+            pc = self.p_curvature(x) if callable(self.p_curvature) else self.p_curvature
+            if isinstance(pc, str):
+                pc = {"convex": "concave", "concave": "convex"}.get(pc, pc)
+            else:
+                pc = -torch.as_tensor(pc, dtype=x.dtype)
+            a, w = minmax_scalar(fp, None, ph, self.p_bounds[0], self.p_bounds[1], sig_p, curvature=pc,
                                  df=dfp, n_grid=self.n_grid)
             a_list.append(self.alpha_max * a)
             w_list.append(-w)
@@ -518,4 +523,131 @@ class StribeckNLPController(Controller):
         else:
             out["theta_bar"] = torch.zeros_like(s["theta_bar"])
             out["beta"] = torch.zeros_like(s["beta"])
+        return out
+
+
+# ====================================================================== stirred tank reactor (sheet §4.2)
+
+@register("controller", "reactor_nlp")
+class ReactorNLPController(Controller):
+    """Temperature control of the stirred tank reactor (9.80)–(9.81), sheet §4.2.
+
+    Model ``dT*_m/dt = −k T*_m + k T*_oper`` (9.81); ``e_c = T* − T*_m``; with
+    ``f(θ) = θ1 h exp(−θ2/(T* + T_amb)) X1`` (θ1 = κ0, θ2 = κ1 unknown, h known)::
+
+        u = −f(θ̂) − α̂ T* + ρ k T*_oper − a* sat(e_c/ε)
+        dθ̄/dt = Γ_θ [e_ε ω* − (θ̄ − θ̂)],  θ̂ = Π_box(θ̄)        dα̂/dt = γ_α e_ε T*
+
+    which makes ``de_c/dt = −k e_c + (1/ρ)[f(θ) − f(θ̂) − α̃ T* − a* sat(e_c/ε)]`` with
+    ``α = ρk − q`` (sheet §4.2; the sign of the α̂ law is the Lyapunov-consistent one).
+    ``f`` is convex in each θ_i but not jointly: for ``σ = sign(e_c) = +1`` the maximum over the box
+    is at a corner (four-vertex LP), for ``σ = −1`` the LP runs over a ``n_grid × n_grid`` grid of
+    the box (both solved exactly by :func:`~neuroadapt.laws.minmax.vertex_minmax`; the grid
+    under-estimates the continuous maximum by the interpolation error of f between grid points).
+
+    ``mode="linear"``: the linear adaptive comparison on the linearized model,
+    ``u = −α̂ T* − b̂ + ρ k T*_oper``, ``dα̂/dt = γ_α e_c T*``, ``db̂/dt = γ_b e_c`` (reaction heat
+    as an unknown affine function of T*).
+
+    States ``theta_bar`` (2), ``alpha`` (1), ``b`` (1).  Signals ``u``, ``e`` (e_c), ``e_eps``, ``a0``.
+    """
+
+    def __init__(self, T_oper: float = 50.0, k: float = 0.5, eps: float = 0.05, h: float = 20.0, rho: float = 1.0,
+                 T_amb: float = 300.0, theta_bounds=((1.0e4, 4.0e4), (3500.0, 4500.0)), theta0=(1.0e4, 4500.0),
+                 Gamma_theta=(1.0e6, 1.0e2), gamma_alpha: float = 1e-3, alpha0: float = 0.0, gamma_b: float = 0.5,
+                 mode: str = "minmax", n_grid: int = 6):
+        super().__init__()
+        if mode not in ("minmax", "gradient", "linear"):
+            raise ConfigError("controller.mode", f"must be 'minmax', 'gradient' or 'linear', got {mode!r}")
+        self.mode = mode
+        self.T_oper = float(T_oper)
+        self.k = positive(k, "controller.k")
+        self.eps = positive(eps, "controller.eps")
+        self.h_r = float(h)
+        self.rho = positive(rho, "controller.rho")
+        self.T_amb = positive(T_amb, "controller.T_amb")
+        lo = torch.tensor([b[0] for b in theta_bounds], dtype=torch.float64)
+        hi = torch.tensor([b[1] for b in theta_bounds], dtype=torch.float64)
+        th0 = as_tensor(theta0, "controller.theta0")
+        if not bool((lo < hi).all()) or not bool(((th0 >= lo) & (th0 <= hi)).all()):
+            raise ConfigError("controller.theta_bounds", f"need lo < hi and theta0 inside, got {theta_bounds!r}, "
+                                                         f"{theta0!r}")
+        self.register_buffer("lo", lo)
+        self.register_buffer("hi", hi)
+        self.register_buffer("theta0", th0)
+        self.register_buffer("Gamma_theta", as_tensor(Gamma_theta, "controller.Gamma_theta"))
+        self.gamma_alpha = nonneg(gamma_alpha, "controller.gamma_alpha")
+        self.alpha0 = float(alpha0)
+        self.gamma_b = nonneg(gamma_b, "controller.gamma_b")
+        corners = torch.tensor([[lo[0], lo[1]], [lo[0], hi[1]], [hi[0], lo[1]], [hi[0], hi[1]]], dtype=torch.float64)
+        a1 = torch.linspace(float(lo[0]), float(hi[0]), int(n_grid), dtype=torch.float64)
+        a2 = torch.linspace(float(lo[1]), float(hi[1]), int(n_grid), dtype=torch.float64)
+        grid = torch.stack(torch.meshgrid(a1, a2, indexing="ij"), -1).reshape(-1, 2)
+        self.register_buffer("corners", corners)
+        self.register_buffer("grid", grid)
+
+    def bind(self, loop):
+        if loop.plant.n_states != 3:
+            raise BuildError(f"controller (reactor NLP) needs the 3-state reactor, got {loop.plant.n_states} states")
+
+    def state_decl(self):
+        return {"theta_bar": StateDecl((2,)), "alpha": StateDecl((1,)), "b": StateDecl((1,)), "T_m": StateDecl((1,))}
+
+    def initial_state(self, batch, dtype, device):
+        return {"theta_bar": self.theta0.to(dtype), "alpha": torch.tensor([self.alpha0], dtype=dtype),
+                "b": torch.zeros(1, dtype=dtype), "T_m": torch.zeros(1, dtype=dtype)}
+
+    def f(self, theta: Tensor, x: Tensor) -> Tensor:
+        """``θ1 h exp(−θ2/(T* + T_amb)) X1``; ``theta`` ``(B, 2)`` or ``(B, K, 2)``."""
+        s = 1.0 / (x[:, 2] + self.T_amb)
+        X1 = x[:, 0]
+        if theta.ndim == 3:
+            s, X1 = s[:, None], X1[:, None]
+        return theta[..., 0] * self.h_r * torch.exp(-theta[..., 1] * s) * X1
+
+    def output(self, t, s, sig):
+        from ..laws.minmax import vertex_minmax
+
+        x = self.measurement(sig)
+        T = x[:, 2]
+        e_c = T - s["T_m"][:, 0]
+        B = x.shape[0]
+        if self.mode == "linear":
+            u = -s["alpha"][:, 0] * T - s["b"][:, 0] + self.rho * self.k * self.T_oper
+            z = torch.zeros_like(T)
+            return {"u": u.unsqueeze(1), "e": e_c.unsqueeze(1), "e_eps": e_c.unsqueeze(1), "a0": z.unsqueeze(1),
+                    "omega": torch.zeros(B, 2, dtype=x.dtype)}
+        e_eps = dead_zone_error(e_c, self.eps)
+        th = torch.maximum(torch.minimum(s["theta_bar"], self.hi), self.lo)
+        fh = self.f(th, x)
+        sig_ = torch.sign(e_c)
+        if self.mode == "minmax":
+            Pc = self.corners.expand(B, -1, -1)
+            a_p, w_p = vertex_minmax(self.corners, self.f(Pc, x), th, fh, torch.ones_like(T))
+            Pg = self.grid.expand(B, -1, -1)
+            a_m, w_m = vertex_minmax(self.grid, self.f(Pg, x), th, fh, -torch.ones_like(T))
+            pos = (sig_ >= 0).unsqueeze(1)
+            a0 = torch.where(sig_ >= 0, a_p, a_m)
+            w = torch.where(pos, w_p, w_m)
+        else:  # certainty-equivalence gradient
+            a0 = torch.zeros_like(T)
+            w = torch.stack([fh / th[:, 0], -fh / (T + self.T_amb)], 1)
+        u = -fh - s["alpha"][:, 0] * T + self.rho * self.k * self.T_oper - a0 * sat(e_c / self.eps)
+        return {"u": u.unsqueeze(1), "e": e_c.unsqueeze(1), "e_eps": e_eps.unsqueeze(1), "a0": a0.unsqueeze(1),
+                "omega": w}
+
+    def derivative(self, t, s, sig):
+        x = self.measurement(sig)
+        T = x[:, 2]
+        ee = sig["e_eps"][:, 0]
+        out = {"T_m": (-self.k * s["T_m"][:, 0] + self.k * self.T_oper).unsqueeze(1),
+               "alpha": (self.gamma_alpha * ee * T).unsqueeze(1)}
+        if self.mode == "linear":
+            out["theta_bar"] = torch.zeros_like(s["theta_bar"])
+            out["b"] = (self.gamma_b * ee).unsqueeze(1)
+        else:
+            tb = s["theta_bar"]
+            th = torch.maximum(torch.minimum(tb, self.hi), self.lo)
+            out["theta_bar"] = self.Gamma_theta * (ee.unsqueeze(1) * sig["omega"] - (tb - th))
+            out["b"] = torch.zeros_like(s["b"])
         return out
