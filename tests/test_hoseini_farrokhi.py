@@ -253,6 +253,18 @@ def test_lqr_gain_from_Q1_when_k_c_omitted():
     np.testing.assert_allclose(ctrl.rho(xh)[:, 0].numpy(), (xh.numpy() @ ctrl.P_1[0].numpy() @ b), rtol=1e-9)
 
 
+@pytest.mark.parametrize("alpha", [1.0, 0.7])
+def test_closed_form_tanh_derivative_matches_forward_mode(alpha):
+    from neuroadapt.approximators.mlp import MLP
+    from neuroadapt.controllers.nn_output_feedback import _MLPClosedFormTanh
+
+    z = torch.randn(4, 6, dtype=torch.float64)
+    s1, d1 = _MLPClosedFormTanh(3, 6, alpha=alpha).activation_and_derivative(z)
+    s2, d2 = MLP(3, 6, alpha=alpha).activation_and_derivative(z)
+    np.testing.assert_allclose(s1.numpy(), s2.numpy(), rtol=1e-14)
+    np.testing.assert_allclose(d1.numpy(), d2.numpy(), rtol=1e-12, atol=1e-15)
+
+
 def test_controller_rejects_bad_config():
     with pytest.raises(ConfigError):
         NNOutputFeedback(smoothing="cubic")

@@ -195,6 +195,20 @@ def _scalar_member(value, field, positive=False):
     return t
 
 
+class _MLPClosedFormTanh(MLP):
+    """:class:`MLP` whose ``tanh`` derivative is the closed form ``σ'(z) = α (1 − tanh²(α z))``.
+
+    Same values as the parent's forward-mode derivative (to rounding), one elementwise op instead of a
+    dual-number pass; other activations use the parent's automatic derivative.
+    """
+
+    def activation_and_derivative(self, z):
+        if self.activation_name == "tanh" and self.elementwise:
+            s = torch.tanh(self.alpha * z)
+            return s, self.alpha * (1.0 - s * s)
+        return super().activation_and_derivative(z)
+
+
 @register("controller", "nn_output_feedback")
 class NNOutputFeedback(Controller):
     """Hoseini & Farrokhi's neuro-adaptive output-feedback controller (sheet §2, per-step algorithm §2.10).
@@ -332,7 +346,7 @@ class NNOutputFeedback(Controller):
             raise BuildError(f"controller (NNOutputFeedback) reads {self.zeta_signal!r}: put a TappedDelayLine "
                              f"(bias=True) in the observer slot")
         self.N = int(N)
-        self.network = MLP(self.N, hidden=self.m, activation=self.activation, alpha=self.alpha, input_bias=False,
+        self.network = _MLPClosedFormTanh(self.N, hidden=self.m, activation=self.activation, alpha=self.alpha, input_bias=False,
                            hidden_bias=False, V0=torch.zeros(self.N, self.m))
         self.law = TwoLayerLaw(self.gamma_w if self.gamma_w.numel() > 1 else float(self.gamma_w),
                                self.gamma_V if self.gamma_V.numel() > 1 else float(self.gamma_V),

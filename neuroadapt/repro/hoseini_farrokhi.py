@@ -322,8 +322,14 @@ def plant_member(plant, i):
 # ---------------------------------------------------------------------------- claims
 def run(quick: bool = True, out_dir: Optional[str] = None, progress: bool = False) -> List[Claim]:
     tic = time.perf_counter()
-    claims: List[Claim] = []
     log = (lambda *a: print("[hoseini_farrokhi]", *a, flush=True)) if progress else (lambda *a: None)
+
+    class _Claims(list):
+        def append(self, c):  # log each claim as soon as it is judged (long full-mode runs)
+            log(f"{c.id} {c.status}: {c.measured}")
+            super().append(c)
+
+    claims: List[Claim] = _Claims()
 
     # ---- C1: model consistency
     A, b, c = design_model(1.15, 0.8, 3.0, "c")
@@ -490,4 +496,4 @@ def run(quick: bool = True, out_dir: Optional[str] = None, progress: bool = Fals
             json.dump({"mode": "quick" if quick else "full", "wall_s": wall, "flexible_link": fl,
                        "claims": [c_.__dict__ for c_ in claims]}, fh, indent=1, default=str)
     log(f"wall time {wall:.1f} s")
-    return claims
+    return list(claims)
