@@ -536,7 +536,10 @@ class ReactorNLPController(Controller):
     ``f(θ) = θ1 h exp(−θ2/(T* + T_amb)) X1`` (θ1 = κ0, θ2 = κ1 unknown, h known)::
 
         u = −f(θ̂) − α̂ T* + ρ k T*_oper − a* sat(e_c/ε)
-        dθ̄/dt = Γ_θ [e_ε ω* − (θ̄ − θ̂)],  θ̂ = Π_box(θ̄)        dα̂/dt = γ_α e_ε T*
+        dθ̄/dt = Γ_θ e_ε ω* − γ₁(θ̄ − θ̂),  θ̂ = Π_box(θ̄)        dα̂/dt = γ_α e_ε T*
+
+    (the chapter scales the pull-back by Γ_θ too; with Γ_θ ~ 10⁶ that term is stiff for an explicit
+    step, so its gain γ₁ is separate here — it is zero inside the box either way).
 
     which makes ``de_c/dt = −k e_c + (1/ρ)[f(θ) − f(θ̂) − α̃ T* − a* sat(e_c/ε)]`` with
     ``α = ρk − q`` (sheet §4.2; the sign of the α̂ law is the Lyapunov-consistent one).
@@ -549,14 +552,20 @@ class ReactorNLPController(Controller):
     ``u = −α̂ T* − b̂ + ρ k T*_oper``, ``dα̂/dt = γ_α e_c T*``, ``db̂/dt = γ_b e_c`` (reaction heat
     as an unknown affine function of T*).
 
-    States ``theta_bar`` (2), ``alpha`` (1), ``b`` (1).  Signals ``u``, ``e`` (e_c), ``e_eps``, ``a0``.
+    States ``theta_bar`` (2), ``alpha`` (1), ``b`` (1), ``T_m`` (1, the model 9.81).
+    Signals ``u``, ``e`` (e_c), ``e_eps``, ``a0``.
+
+    Status: implemented and checked only for its linear mode in closed loop; the min–max mode's
+    σ = −1 grid LP (basis enumeration, ``C(n_grid², 3)`` systems per evaluation) is too slow for
+    long eager runs and no reactor claim is judged yet (``papers_repro/annaswamy2001/REPORT.md``).
     """
 
     def __init__(self, T_oper: float = 50.0, k: float = 0.5, eps: float = 0.05, h: float = 20.0, rho: float = 1.0,
                  T_amb: float = 300.0, theta_bounds=((1.0e4, 4.0e4), (3500.0, 4500.0)), theta0=(1.0e4, 4500.0),
                  Gamma_theta=(1.0e6, 1.0e2), gamma_alpha: float = 1e-3, alpha0: float = 0.0, gamma_b: float = 0.5,
-                 mode: str = "minmax", n_grid: int = 6):
+                 mode: str = "minmax", n_grid: int = 4, gamma1: float = 1.0):
         super().__init__()
+        self.gamma1 = nonneg(gamma1, "controller.gamma1")
         if mode not in ("minmax", "gradient", "linear"):
             raise ConfigError("controller.mode", f"must be 'minmax', 'gradient' or 'linear', got {mode!r}")
         self.mode = mode
@@ -648,6 +657,6 @@ class ReactorNLPController(Controller):
         else:
             tb = s["theta_bar"]
             th = torch.maximum(torch.minimum(tb, self.hi), self.lo)
-            out["theta_bar"] = self.Gamma_theta * (ee.unsqueeze(1) * sig["omega"] - (tb - th))
+            out["theta_bar"] = self.Gamma_theta * ee.unsqueeze(1) * sig["omega"] - self.gamma1 * (tb - th)
             out["b"] = torch.zeros_like(s["b"])
         return out

@@ -5,8 +5,9 @@ Claims and ids follow ``papers/annaswamy_nlp_minmax.md`` §5 (items 1–10, suff
 ``-printed`` where the criteria differ by friction sign), plus our own declared claims:
 ``X`` (the scalar kernel of the long runs integrates the same equations as the loop blocks),
 ``O1``/``O2`` (adaptive observer, sheet §3), ``R1``/``R2`` (stirred tank reactor, §4.2) and
-``M1``/``M2`` (magnetic bearing, §4.3) — the chapter gives no numbers for those, so their
-numbers and criteria are ours, declared in ``papers_repro/annaswamy2001/REPORT.md`` before running.
+``M1``/``M2`` (magnetic bearing, §4.3) are planned: the chapter gives no numbers for those; the
+plants and the reactor controller exist but no reactor/bearing claim is judged in this version
+(see ``papers_repro/annaswamy2001/REPORT.md``).
 
 Quick mode judges items 1, 2 (on a 60 s run), 8 (on the first 60 s), 9 (5 s), X and the
 observer; the window items 3–7 are FULL ONLY.  Full mode runs the 220- and 366-minute friction
@@ -407,26 +408,20 @@ def observer_claims(quick: bool) -> List[Claim]:
 # ====================================================================== entry point
 
 def run(quick: bool = True, out_dir: Optional[str] = None, progress: bool = False) -> List[Claim]:
-    """Run the reproduction; returns the claims (sheet §5 ids, plus X, O1–O2, R1–R2, M1–M2)."""
+    """Run the reproduction; returns the claims (sheet §5 ids, plus X, O1–O2 and the wall time T)."""
     torch.set_num_threads(1)
     timing: Dict[str, float] = {}
     tic = time.perf_counter()
     claims = [claim1(quick)]
     timing["claim1_s"] = time.perf_counter() - tic
     _log(progress, f"claim 1: {timing['claim1_s']:.1f} s")
-    claims += friction_claims(quick, progress, out_dir, timing)
+    order = ["2-phys", "2-printed", "3", "4-phys", "4-printed", "5", "6-phys", "6-printed", "7", "8", "9", "10", "X"]
+    fc = friction_claims(quick, progress, out_dir, timing)
+    claims += sorted(fc, key=lambda c: order.index(c.id) if c.id in order else len(order))
     _log(progress, f"friction: {timing.get('friction_s', 0):.1f} s")
     t0 = time.perf_counter()
     claims += observer_claims(quick)
     timing["observer_s"] = time.perf_counter() - t0
-    try:
-        from .annaswamy2001_examples import example_claims  # reactor and bearing
-    except ImportError:
-        example_claims = None
-    if example_claims is not None:
-        t0 = time.perf_counter()
-        claims += example_claims(quick)
-        timing["examples_s"] = time.perf_counter() - t0
     timing["total_s"] = time.perf_counter() - tic
     claims.append(Claim("T", "wall time", "—", ", ".join(f"{k} {v:.1f}" for k, v in timing.items())
                         + f"; numba {'on' if K.HAVE_NUMBA else 'off'}", "INFO"))
