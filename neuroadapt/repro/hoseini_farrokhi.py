@@ -454,7 +454,9 @@ def run(quick: bool = True, out_dir: Optional[str] = None, progress: bool = Fals
                             f"{_sig(rat[('theta', 'standin')][1])}]; vs LQR+obs x: [{_sig(rat[('x', 'lqr')][0])}, "
                             f"{_sig(rat[('x', 'lqr')][1])}]; proposed 8-10 s: |x|<={_sig(x810)}, |theta|<={_sig(th810)}; "
                             f"peak theta {_sig(np.abs(xn[:, 1, 2]).max())} (prop), {_sig(np.abs(xb[:, 2]).max())} (stand-in)",
-                            verdict(ok7)))
+                            # REPORT.md (C7): the proposed law's sigma-modification residual (|x| ~ 3e-4 m at
+                            # 8-10 s) against comparison laws that decay to ~1e-5 m sets the tail ratio
+                            "PASS" if ok7 else "NOT REPRODUCED"))
         log("TORA done", time.perf_counter() - tic)
     # ---- C8: boundedness of the adaptive quantities
     keys = ["nominal proposed", "VB 2% proposed"]
