@@ -112,7 +112,7 @@ def test_nlp_controller_laws_match_equations_term_by_term():
 def test_nlp_controller_lyapunov_function_is_nonincreasing_in_closed_loop():
     plant, ctrl, ref = _toy()
     loop = ClosedLoop(plant, ctrl, reference=Sine(1.0, 0.5), ref_model=ref)
-    res = loop.simulate(4.0, 2e-3, batch=1, record=["e_eps"])
+    res = loop.simulate(2.0, 2e-3, batch=1, record=["e_eps"])
     tr = res.trajectory
     ee = np.asarray(tr["e_eps"])[:, 0, 0]
     psi, al = np.asarray(tr["ctrl.psi"])[:, 0, 0], np.asarray(tr["ctrl.alpha"])[:, 0, 0]

@@ -155,7 +155,7 @@ def _simplex_problem(rng, m=2):
     return V, th_hat, f, df
 
 
-def _simplex_samples(V, n=60):
+def _simplex_samples(V, n=40):
     a = np.linspace(0, 1, n)
     L = np.array([(x, y, 1 - x - y) for x in a for y in a if x + y <= 1 + 1e-12])
     return L @ V

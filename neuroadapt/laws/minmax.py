@@ -337,7 +337,7 @@ def brute_force_minmax(J: Callable[[np.ndarray, np.ndarray], np.ndarray], theta_
             hz = J(Wz, theta_samples).max(1)
             w_best = Wz[int(np.argmin(hz))]
             half = half / 4
-            if half.max() < 1e-13:
+            if half.max() < 1e-11:
                 break
     a_best = hfun(w_best)
     if h[k] < a_best:

@@ -405,6 +405,45 @@ def observer_claims(quick: bool) -> List[Claim]:
     return out
 
 
+# ====================================================================== stirred tank reactor (sheet §4.2)
+
+REACTOR = dict(T=30.0, dt=0.05, n_grid=3)
+
+
+def reactor_claims(quick: bool) -> List[Claim]:
+    """R1/R2 (ours, declared in REPORT.md): plant and controller defaults of
+    :class:`StirredTankReactor` / :class:`ReactorNLPController`, T*_oper = 50 K, 30 s at dt = 0.05 s."""
+    if quick:
+        return [Claim("R1", "reactor (9.80), min–max: signals bounded over the run (ours)", "chapter: no numbers",
+                      "needs about 5 min of eager loop (grid LP per stage)", "FULL ONLY"),
+                Claim("R2", "reactor: final-25 % max|e_c| of min–max below the linear-adaptive controller's (ours)",
+                      "chapter: min–max beat linear adaptive", "needs the full run", "FULL ONLY")]
+    from ..controllers.nlp_adaptive import ReactorNLPController
+    from ..plants.nlp_plants import StirredTankReactor
+    from ..sim import ClosedLoop
+
+    res = {}
+    for mode in ("minmax", "linear"):
+        loop = ClosedLoop(StirredTankReactor(), ReactorNLPController(mode=mode, n_grid=REACTOR["n_grid"]))
+        r = loop.simulate(REACTOR["T"], REACTOR["dt"], batch=1, record=["e", "u"])
+        tr = r.trajectory
+        t = np.asarray(tr.t)
+        e = np.asarray(tr["e"])[:, 0, 0]
+        u = np.asarray(tr["u"])[:, 0, 0]
+        res[mode] = dict(div=bool(r.diverged.any()), e_final=float(np.abs(e[t >= 0.75 * REACTOR["T"]]).max()),
+                         u_max=float(np.abs(u).max()), x_max=float(np.abs(np.asarray(tr["plant.x"])).max()))
+    m, l = res["minmax"], res["linear"]
+    c1 = Claim("R1", "reactor (9.80), min–max: signals bounded over the run (ours)", "chapter: no numbers",
+               f"diverged {m['div']}, max|u| {m['u_max']:.3g}, max|x| {m['x_max']:.3g}",
+               verdict(not m["div"] and math.isfinite(m["u_max"]) and m["u_max"] < 1e4))
+    better = m["e_final"] < l["e_final"]
+    c2 = Claim("R2", "reactor: final-25 % max|e_c| of min–max below the linear-adaptive controller's (ours)",
+               "chapter: min–max beat linear adaptive",
+               f"min–max {m['e_final']:.3g} K (band ε = 0.05 K) vs linear {l['e_final']:.3g} K",
+               "PASS" if better else "NOT REPRODUCED")
+    return [c1, c2]
+
+
 # ====================================================================== entry point
 
 def run(quick: bool = True, out_dir: Optional[str] = None, progress: bool = False) -> List[Claim]:
@@ -422,6 +461,9 @@ def run(quick: bool = True, out_dir: Optional[str] = None, progress: bool = Fals
     t0 = time.perf_counter()
     claims += observer_claims(quick)
     timing["observer_s"] = time.perf_counter() - t0
+    t0 = time.perf_counter()
+    claims += reactor_claims(quick)
+    timing["reactor_s"] = time.perf_counter() - t0
     timing["total_s"] = time.perf_counter() - tic
     claims.append(Claim("T", "wall time", "—", ", ".join(f"{k} {v:.1f}" for k, v in timing.items())
                         + f"; numba {'on' if K.HAVE_NUMBA else 'off'}", "INFO"))
