@@ -193,6 +193,18 @@ def claim3(R, quick) -> Claim:
             if mis:
                 txt += f"; osc misfires (unstable at τ=0) for ν={','.join(mis)}"
             out.append(txt)
+    # linear analysis, pitch axis (nguyen_ocm.md §5.4): L(s) judged, h(s) reported
+    L = R["linear"]
+    G = np.asarray(L["gammas"])
+    nus = np.asarray(L["nus"])
+    sel = [k for k, g in enumerate(G) if any(math.isclose(g, v, rel_tol=1e-6) for v in (1e2, 1e3, 1e4, 1e5, 1e6))]
+    tl, th = np.asarray(L["tdm_L"])[:, sel], np.asarray(L["tdm_h"])[:, sel]
+    okL = bool(np.all(np.diff(tl, axis=0) > 0))
+    okh = bool(np.all(np.diff(th, axis=0) > 0))
+    ok &= okL
+    bad_h = [f"{G[sel][j]:.0e}" for j in range(len(sel)) if not np.all(np.diff(th[:, j]) > 0)]
+    out.append(f"pitch L(s) TDM strictly increasing in ν={','.join(f'{v:g}' for v in nus)} at γ=1e2…1e6: "
+               f"{'yes' if okL else 'NO'}; h(s): {'yes' if okh else 'no, not at γ=' + ','.join(bad_h)}")
     if quick:
         out.append("(quick: E1 only, dt=2e-3)")
     return Claim("7.3-3", "TDM strictly increasing in ν at fixed Γ", "seed: TDM(ν=0.33) > TDM(ν=0.033) = 0.010 s",
@@ -401,6 +413,10 @@ def write_outputs(R, claims, out_dir: str, progress: bool = False) -> None:
 
     os.makedirs(os.path.join(out_dir, "figures"), exist_ok=True)
     fd = os.path.join(out_dir, "figures")
+    with open(os.path.join(out_dir, "tables.md.tmp"), "w") as f:
+        f.write(f"# nguyen2008 measured tables ({R['mode']} mode, wall time {R['wall_time']:.0f} s)\n\n")
+        f.write(tables_markdown(R))
+    os.replace(os.path.join(out_dir, "tables.md.tmp"), os.path.join(out_dir, "tables.md"))
     for name, obj in (("results.json", _jsonable(R)), ("claims.json", [c.__dict__ for c in claims])):
         tmp = os.path.join(out_dir, name + ".tmp")
         with open(tmp, "w") as f:
@@ -423,3 +439,83 @@ def write_outputs(R, claims, out_dir: str, progress: bool = False) -> None:
     F.e1_responses(R["e1_table"], sel, os.path.join(fd, "e1_responses.png"))
     F.e1_dt(R["e1_dt"], os.path.join(fd, "e1_sampling_blowup.png"))
     X._log(progress, f"figures and results written to {out_dir}")
+
+
+# ============================================================================ report tables
+def _md(rows, head):
+    out = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
+    out += ["| " + " | ".join(str(c) for c in r) + " |" for r in rows]
+    return "\n".join(out)
+
+
+def _b(b):
+    lo, hi = b
+    if isinstance(hi, str):
+        hi = float(hi)
+    if hi == 0:
+        return "0 (unstable at τ=0)"
+    if not np.isfinite(hi):
+        return f"> {1e3 * lo:.4g}"
+    return f"{1e3 * 0.5 * (lo + hi):.4g} [{1e3 * lo:.4g}, {1e3 * hi:.4g}]"
+
+
+def tables_markdown(R) -> str:
+    """The measured tables of the report (E1 laws, steady error, sampling, delay margins; E2 RMS and delay
+    margins; linear margins), as markdown."""
+    parts = []
+    t = R["e1_table"]
+    parts.append(f"### E1 laws table (dt = {t['dt']:g} s, T = {t['T']:g} s, ZOH at dt)\n")
+    rows = [[r["label"], f"{r['eRMS']:.4g}", f"{r['HF_uad']:.3g}", f"{100 * r['HFfrac_u']:.1f}", f"{r['TV_u']:.3g}",
+             f"{r['max_u']:.3g}", f"{r['theta_final']:.4g}", f"{r['theta_max']:.3g}", f"{r['lambda_dt']:.2g}",
+             "yes" if r["diverged"] else ""] for r in t["rows"]]
+    parts.append(_md(rows, ["member", "eRMS", "HF RMS u_ad >10 rad/s", "HF % of u >20 rad/s", "TV(u)/s", "max|u|",
+                            "θ end", "max|θ|", "λΔt at x̄", "diverged"]))
+    sw = R["e1_dt"]
+    parts.append(f"\n### E1 MRAC sampling study (T = {sw['T']:g} s): max|θ| / TV(u) per second\n")
+    rows = []
+    for k, G in enumerate(sw["gammas"]):
+        rows.append([f"{G:.0e}"] + [f"{run['theta_max'][k]:.3g} / {run['TV_u'][k]:.3g}" for run in sw["runs"]])
+    parts.append(_md(rows, ["Γ"] + [f"dt = {run['dt']:g}" for run in sw["runs"]]))
+    es = R["e1_ess"]
+    parts.append(f"\n### E1 steady error, constant r = 1 (dt = {es['dt']:g} s, value at t = {es['T']:g} s, paper sign)\n")
+    parts.append(_md([[r["label"], f"{r['e_sim']:.5f}", f"{r['e_exact']:.5f}", f"{100 * r['rel_err']:.3f}",
+                       f"{r['theta_sim']:.4f}", f"{r['theta_exact']:.4f}"] for r in es["rows"]],
+                     ["member", "e sim", "e_ss exact", "rel. err %", "θ sim", "θ exact"]))
+    for key in ("coarse", "fine"):
+        if key not in R["e1_tdm"]:
+            continue
+        d = R["e1_tdm"][key]
+        parts.append(f"\n### E1 time-delay margins, ms ({key}: dt = {d['dt']:g} s, T = {d['T']:g} s; "
+                     f"div = {d['criteria']['div']}; osc = {d['criteria']['osc']})\n")
+        rows = [[r["label"], _b(r["div"]), _b(r["osc"]), f"{1e3 * r['lin']:.4g}" if "lin" in r else "–",
+                 f"{1e3 * r['tau_star']:.4g}" if r["tau_star"] else "–"] for r in d["rows"]]
+        parts.append(_md(rows, ["config", "div", "osc", "lin (frozen, r=+1)", "τ* (Γ→∞)"]))
+    e = R["e2"]
+    sc = e["scenario"]
+    parts.append(f"\n### E2 tracking (dt = {e['dt']:g} s, T = {sc['T']:g} s, doublet ±{sc['amp']:g} rad/s on "
+                 f"[{sc['t0']:g}, {sc['t0'] + sc['width']:g}) / [{sc['t0'] + sc['width']:g}, {sc['t0'] + 2 * sc['width']:g}) s)\n")
+    rows = []
+    for r in e["rows"]:
+        div = f"diverged at {r['diverged_time']:.2f} s" if r["diverged"] else ""
+        rows.append([r["label"]] + [f"{v:.3g}" for v in r["eRMS"]] + [f"{r['eRMS_norm']:.3g}"]
+                    + ["/".join(f"{100 * v:.0f}" for v in r["HFfrac_u"]), f"{r['theta_norm_max']:.3g}", div])
+    parts.append(_md(rows, ["case", "eRMS p", "eRMS q", "eRMS r", "eRMS ‖e‖", "HF % δa/δe/δr", "max‖Θ‖", ""]))
+    if R.get("e2_tdm") is not None:
+        d = R["e2_tdm"]
+        sc = d["scenario"]
+        parts.append(f"\n### E2 time-delay margins at the plant input, ms (dt = {d['dt']:g} s, T = {sc['T']:g} s, doublet "
+                     f"[{sc['t0']:g}, {sc['t0'] + 2 * sc['width']:g}) s; div = {d['criteria']['div']}; "
+                     f"osc = {d['criteria']['osc']})\n")
+        rows = [[r["label"], _b(r["div"]), _b(r["osc"]),
+                 "/".join(f"{1e3 * v:.3g}" for v in r["lin_L"].values()) if "lin_L" in r else "–"] for r in d["rows"]]
+        parts.append(_md(rows, ["case", "div", "osc", "L(s) at γ=Γ, roll/pitch/yaw"]))
+    L = R["linear"]
+    G = np.asarray(L["gammas"])
+    cols = [k for k, g in enumerate(G) if any(math.isclose(g, v, rel_tol=1e-6) for v in (1e2, 1e3, 1e4, 1e5, 1e6))]
+    parts.append("\n### Linear margins, pitch axis (PM deg / TDM ms), h(s) of eq. 113 and L(s) of §5.2\n")
+    rows = []
+    for i, nu in enumerate(L["nus"]):
+        rows.append([f"{nu:g}", "h"] + [f"{L['pm_h'][i][k]:.3g} / {1e3 * L['tdm_h'][i][k]:.3g}" for k in cols])
+        rows.append([f"{nu:g}", "L"] + [f"{L['pm_L'][i][k]:.3g} / {1e3 * L['tdm_L'][i][k]:.3g}" for k in cols])
+    parts.append(_md(rows, ["ν", "loop"] + [f"γ={G[k]:.0e}" for k in cols]))
+    return "\n".join(parts) + "\n"

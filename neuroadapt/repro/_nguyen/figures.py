@@ -42,7 +42,8 @@ def e2_rates(e2res: dict, labels: List[str], path: str, title: str) -> None:
             if np.nanmax(np.abs(y)) > lim:
                 lim = min(float(np.nanmax(np.abs(y))) * 1.1, 0.5)
             a.set_ylim(-lim, lim)
-            a.set_ylabel(f"{nm}, rad/s")
+            if c == 0:
+                a.set_ylabel(f"{nm}, rad/s")
             a.grid(alpha=0.3)
         ax[0, c].set_title(tr["labels"][b], fontsize=9)
         ax[2, c].set_xlabel("t, s")
