@@ -192,15 +192,16 @@ def _gamma_diag(value, field: str) -> Tensor:
     member; use ``(B, 1)`` when ``B = 4``); ``(B, 4)`` (a diagonal per member); a diagonal ``(4, 4)``.
     """
     G = as_tensor(value, field)
-    if G.ndim == 2 and G.shape[1] == 1:
+    per_member = G.ndim == 2 and G.shape[1] == 1
+    if per_member:
         G = G.expand(-1, 4).clone()
-    if G.ndim == 0:
+    elif G.ndim == 0:
         G = G.expand(4).reshape(1, 4)
     elif G.ndim == 1 and G.shape[0] == 4:
         G = G.reshape(1, 4)
     elif G.ndim == 1:
         G = G.reshape(-1, 1).expand(-1, 4).clone()
-    elif G.ndim == 2 and G.shape == (4, 4):
+    elif G.ndim == 2 and G.shape == (4, 4) and not per_member:
         if (G - torch.diag(torch.diagonal(G))).abs().max() > 0:
             raise ConfigError(field, "the box projection (10.36) needs a diagonal Γ")
         G = torch.diagonal(G).reshape(1, 4)

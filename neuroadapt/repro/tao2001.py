@@ -435,6 +435,9 @@ def run(quick: bool = False, out_dir: Optional[str] = None, progress: bool = Fal
         s = member_summary(res, 0, wins, D["Gamma"], D["Gamma_s"])
         results["quick_run"] = {"summary": s, "wall_s": w, "cpu_s": c, "post_corrections":
                                 loop.actuators[0].post_corrections}
+        if out_dir:
+            figure(res, ["adaptive"], os.path.join(out_dir, "figures", "quick_adaptive.png"),
+                   f"tao2001 quick: adaptive inverse, proposed example, T = {T:g} s")
         claims.append(_c2_claim(s, loop.actuators[0].post_corrections, T))
         claims.append(_c3_claim(s, T))
         _log(progress, f"C4: exact inverse alone, T = {D['T']} s, dt = {D['dt_c4_quick']} s")
@@ -452,7 +455,7 @@ def run(quick: bool = False, out_dir: Optional[str] = None, progress: bool = Fal
                 ("C10", "12-point sweep: adaptive bounded everywhere", "adaptive 12/12, none/fixed 4/12")):
             claims.append(_full_only(cid, txt, pv))
     else:
-        claims += _full_claims(results, progress)
+        claims += _full_claims(results, progress, out_dir)
 
     results["cpu_s"] = time.process_time() - cpu0
     results["wall_s"] = time.perf_counter() - wall0
@@ -468,6 +471,9 @@ def _full_claims(results: dict, progress: bool, out_dir: Optional[str] = None) -
     main = evaluate_main(res, configs, Gammas, loop.actuators[0].post_corrections)
     main.update({"wall_s": w, "cpu_s": c})
     results["main"] = main
+    if out_dir:
+        figure(res, [f"{c} Γ={g}" if c == "adaptive" else c for c, g in zip(configs, Gammas)],
+               os.path.join(out_dir, "figures", "main.png"), "tao2001: proposed example, four configurations")
     claims += main_claims(main)
     _log(progress, "stress variant")
     rs, ws, cs = run_stress(progress)
@@ -479,6 +485,10 @@ def _full_claims(results: dict, progress: bool, out_dir: Optional[str] = None) -
     results["sweep"] = evaluate_sweep(rw, pts, cfgs, idx)
     results["sweep"].update({"wall_s": ww, "cpu_s": cw})
     claims.append(sweep_claim(results["sweep"]))
+    _log(progress, "wing rock MRAC behind the dead zone (not a sheet claim; REPORT.md)")
+    wr = run_wing_rock()
+    wr.pop("trajectory")
+    results["wing_rock"] = wr
     return claims
 
 
@@ -638,3 +648,40 @@ def run_wing_rock(T: Optional[float] = None, dt: Optional[float] = None, configs
                                "theta_final": tr["act0.theta"][-1, b].tolist(), "diverged": bool(res.diverged[b])}
     out["trajectory"] = tr
     return out
+
+
+# ------------------------------------------------------------------------------ figures
+def figure(res, labels, path: str, title: str) -> Optional[str]:
+    """Tracking error, control ``v`` and ``u``, inverse and plant-parameter estimates (one line per member)."""
+    try:
+        import matplotlib
+        matplotlib.use("Agg")
+        import matplotlib.pyplot as plt
+    except Exception:  # pragma: no cover - matplotlib missing
+        return None
+    tr = res.trajectory
+    t = tr.t
+    fig, ax = plt.subplots(2, 2, figsize=(11, 7))
+    for b, lab in enumerate(labels):
+        ax[0, 0].semilogy(t, np.abs(tr["e"][:, b, 0]) + 1e-16, lw=0.8, label=lab)
+        ax[0, 1].plot(t, tr["v"][:, b, 0], lw=0.6, label=f"v ({lab})")
+        ax[1, 0].plot(t, tr["b_hat"][:, b, 0], lw=0.8, label=f"b̂_r ({lab})")
+        ax[1, 0].plot(t, tr["b_hat"][:, b, 1], lw=0.8, ls="--", label=f"b̂_l ({lab})")
+        if "ctrl.theta_hat" in tr:
+            ax[1, 1].plot(t, tr["ctrl.theta_hat"][:, b], lw=0.8)
+    ax[0, 1].plot(t, tr["u_plant"][:, 0, 0], "k", lw=0.5, label=f"u = N(v) ({labels[0]})")
+    ax[0, 0].set_title("|z1| = |x1 − r|")
+    ax[0, 1].set_title("applied v and actuator output u")
+    ax[1, 0].set_title("break-point estimates (b_r = 0.5, b_l = −0.4)")
+    ax[1, 1].set_title("θ_s estimates (θ_s* = 0.5, −1)")
+    for a in ax.ravel():
+        a.set_xlabel("t [s]")
+        a.grid(alpha=0.3)
+    ax[0, 0].legend(fontsize=7)
+    ax[1, 0].legend(fontsize=6)
+    fig.suptitle(title)
+    fig.tight_layout()
+    os.makedirs(os.path.dirname(path), exist_ok=True)
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path
