@@ -249,7 +249,8 @@ def test_n3_lyapunov_identity_of_eqs_21_to_32_holds_exactly(mode):
 
 
 def test_ac_with_modification_satisfies_the_tuning_function_identity():
-    """AC with dθ̂/dt = Γ(τ − m(θ̂)): V = V_s + ½θ̃ᵀΓ⁻¹θ̃ has dV/dt = −Σ w k z² + Σ w z Δ̄ − θ̃ᵀ m(θ̂)
+    """AC with dθ̂/dt = Γ(τ − m(θ̂)): V = V_s + ½θ̃ᵀΓ⁻¹θ̃ has
+    dV/dt = −Σ w k z² + Σ w z Δ̄ − θ̃ᵀ m(θ̂)
     (the f_s plug-in of Tao 2001, eq. 10.145, for n = 3)."""
     mod = lambda th: 0.7 * th * (th * th).sum(1, keepdim=True)  # noqa: E731
     loop, plant, ctrl, ref = third_order("AC", modification=mod)

@@ -144,7 +144,8 @@ def _gamma(value, p: int) -> Tensor:
         G = G * torch.eye(p, dtype=G.dtype)
     elif G.ndim == 1:
         if G.shape[0] != p:
-            raise ConfigError("controller.Gamma", f"a vector Γ is its diagonal and needs {p} entries, got {G.tolist()}")
+            raise ConfigError("controller.Gamma", f"a vector Γ is its diagonal and needs {p} entries, "
+                                                  f"got {G.tolist()}")
         G = torch.diag(G)
     if G.ndim == 2:
         G = G.unsqueeze(0)
@@ -251,7 +252,9 @@ class BacksteppingARC(Controller):
     Signals written: ``u`` (B, 1); ``e`` (B, 1) = ``x_1 − x_1d`` (= z_1, the error the design
     tracks; e = plant minus reference); ``e_y`` (B, 1) = ``y − y_d`` (includes the planning error
     of the filter); ``x_d`` (B, 1) = ``x_1d``; ``z`` (B, n); ``theta_pi`` (B, p); ``tau`` (B, p);
-    ``h_robust`` (B, n); ``V_s`` (B,) = ``½ Σ w_j z_j²``; ``sigma_u`` (B,) = σ(x).
+    ``h_robust`` (B, n); ``V_s`` (B,) = ``½ Σ w_j z_j²``; ``sigma_u`` (B,) = σ(x); ``z_n_sigma`` (B, 1) =
+    ``z_n σ(x)``, the signal that drives an adaptive actuator inverse placed after this controller
+    (Tao 2001, eq. 10.146: ``z_3 β_0``).
 
     States: ``theta_hat`` (p,) and, with a filter, ``x_d`` (n,) = ``(x_1d, …, x_1d^{(n−1)})``.
     """
@@ -653,11 +656,12 @@ class BacksteppingARC(Controller):
         th = s["theta_hat"]
         u, aux = self.evaluate(t, x, th, Xd)
         z = aux["z"]
+        sig_u = self._sigma(t, x) * torch.ones_like(x[:, 0])
         w = self.w.to(x.dtype).expand(B, self.n)
         yd = sig["r"][:, :1].to(x.dtype)
         return {"u": u.unsqueeze(1), "e": z[:, :1], "e_y": x[:, :1] - yd, "x_d": Xd[:, :1], "z": z,
                 "theta_pi": aux["theta_pi"], "tau": aux["tau"], "h_robust": aux["h"],
-                "V_s": 0.5 * (w * z * z).sum(1), "sigma_u": self._sigma(t, x) * torch.ones_like(x[:, 0]),
+                "V_s": 0.5 * (w * z * z).sum(1), "sigma_u": sig_u, "z_n_sigma": (z[:, -1] * sig_u).unsqueeze(1),
                 "x_d_derivs": Xd}
 
     def theta_rate(self, theta_hat: Tensor, tau: Tensor) -> Tensor:

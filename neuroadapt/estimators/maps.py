@@ -175,7 +175,7 @@ class SmoothBoxProjection(EstimateMap):
 
     @property
     def theta_M(self) -> Tensor:
-        """``θ_M = θ_max − θ_min + ε_θ`` (p,): the bound on ``|Π(θ̂) − θ|`` for ``θ ∈ Ω_θ`` (Yao §3)."""
+        """``θ_M = θ_max − θ_min + ε_θ`` (p,): bounds ``|Π(θ̂) − θ|`` for ``θ ∈ Ω_θ`` (Yao §3)."""
         return self.theta_max - self.theta_min + self.eps
 
     @property

@@ -34,6 +34,7 @@ def _per_member(value, field: str) -> Tensor:
     return v.reshape(-1)
 
 
+@register("plant", "semi_strict_feedback")
 class SemiStrictFeedbackPlant(Plant):
     """Plant in semi-strict-feedback form, eq. (1) of Yao & Tomizuka (1997).
 

@@ -213,7 +213,8 @@ def judge(met: Dict[str, dict], quick: bool, extra: Optional[dict] = None) -> Li
     ud = [m(c, 0)["udot_max"] for c in ("ARC", "DRC")]
     ok7 = (all(abs(v / (4 * math.pi) - 1) <= 0.01 for v in u0) and all(v < 0.6 for v in Us)
            and all(v <= 60 for v in ud))
-    C.append(Claim("N7", "large initial input, no chattering: u(0) = 4π ±1%, U < 0.6, ARC/DRC max|u̇| (t>0.05) <= 60",
+    C.append(Claim("N7", "large initial input, no chattering: u(0) = 4π ±1%, U < 0.6, "
+                         "ARC/DRC max|u̇| (t>0.05) <= 60",
                    "Fig. 3 footnote; sheet 12.57; 0.34–0.45; 30",
                    f"u(0) = {', '.join(f'{v:.4g}' for v in u0)}; U = {', '.join(_f(v) for v in Us)}; "
                    f"max|u̇| = {', '.join(f'{v:.1f}' for v in ud)}", verdict(ok7)))
@@ -280,7 +281,8 @@ def judge(met: Dict[str, dict], quick: bool, extra: Optional[dict] = None) -> Li
     if "ARC, d=0, Γ/100" in met:
         txt += f"; Γ/100: ARC {_f(met['ARC, d=0, Γ/100']['M'])}, AC {_f(met['AC, d=0, Γ/100']['M'])}"
     C.append(Claim("T3", "smaller Γ gives a larger transient: with Γ/10, M grows by >= 1.3 for ARC and AC",
-                   "text; sheet ARC 5.7e-4 → 1.14e-3, AC 1.15e-3 → 2.21e-3", txt, verdict(all(v >= 1.3 for v in g10))))
+                   "text; sheet ARC 5.7e-4 → 1.14e-3, AC 1.15e-3 → 2.21e-3", txt,
+                   verdict(all(v >= 1.3 for v in g10))))
 
     # ---- integration step and robustness (sheet §7.2 'Robustness', §8 G1, G3, G6, G7)
     if "G6" in extra:
