@@ -66,3 +66,29 @@ def test_config_file_matches_the_module_defaults():
     assert r["amplitude"] == D["yd_amplitude"] and abs(r["omega"] - D["yd_omega"]) < 1e-15
     assert s["T"] == D["T"] and s["dt_quick"] == D["dt_quick"] and s["dt_full"] == D["dt_full"]
     assert s["dt_series"] == D["dt_series"]
+
+
+@pytest.mark.parametrize("tag,d", [("0", 0.0), ("0p02", 0.02), ("2", 2.0)])
+def test_runnable_configs_build_the_batched_three_controller_loop(tag, d):
+    """papers_repro/yao1997/d*.yaml run with ``neuroadapt run``: the same numbers as the module, one
+    member per controller, and the footnote's u(0) = 4π with z(0) = 0."""
+    import math
+
+    import numpy as np
+    import torch
+    from neuroadapt.config import build, resolve
+
+    cfg = resolve(os.path.join(ROOT, "papers_repro", "yao1997", f"d{tag}.yaml"))
+    loop, kw = build(cfg)
+    D = yao1997.DEFAULTS
+    ctrl, plant = loop.controller, loop.plant
+    assert ctrl.modes == ["ARC", "DRC", "AC"]
+    assert ctrl.k.tolist() == [D["k"]] and ctrl.eps.tolist() == [D["eps"]] and ctrl.w.tolist() == [D["w"]]
+    assert torch.equal(torch.diagonal(ctrl.Gamma[0]), torch.tensor(D["Gamma"]))
+    assert ctrl.beta.tolist() == D["beta"]
+    assert plant.d1.tolist() == [d] * 3 and plant.d2.tolist() == [d] * 3
+    assert kw["dt"] == D["dt_quick"] and kw["T"] == D["T"]
+    kw.update(T=0.01)
+    res = loop.simulate(**kw)
+    assert np.abs(res.trajectory["z"][0]).max() == 0.0
+    np.testing.assert_allclose(res.trajectory["u"][0, :, 0], 4 * math.pi, rtol=1e-14)

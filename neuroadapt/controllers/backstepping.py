@@ -231,7 +231,8 @@ class BacksteppingARC(Controller):
     trajectory_init : bool, optional
         Initial filter state by eq. (38) so that ``z(0) = 0`` (default: True with a filter).
         Without it the filter starts at ``(y_d(0), …, y_d^{(n−1)}(0))``.
-    mode : {"ARC", "DRC", "AC"} or sequence of them (one per batch member)
+    mode : {"ARC", "DRC", "AC"} or sequence of them (one per batch member), optional
+        Default (None): "ARC".
     rho : float
         Smoothing ``ρ >= 0`` of ``A(·)`` in ``h_j``, ``j < n`` (0: plain ``|·|``, enough when every
         ``|φ_ji|`` and ``|∂α/∂x_l|`` it is applied to is smooth or only continuity is needed).
@@ -261,7 +262,7 @@ class BacksteppingARC(Controller):
 
     def __init__(self, k, eps, Gamma, w=None, projection: Optional[EstimateMap] = None, theta_M=None,
                  delta_bound=None, theta0=None, beta=None, trajectory_init: Optional[bool] = None,
-                 mode="ARC", rho: float = 0.0, modification: Optional[Callable[[Tensor], Tensor]] = None,
+                 mode=None, rho: float = 0.0, modification: Optional[Callable[[Tensor], Tensor]] = None,
                  robust_gain: Optional[Callable] = None, model=None):
         super().__init__()
         self._k_in, self._eps_in, self._Gamma_in, self._w_in = k, eps, Gamma, w
@@ -269,7 +270,7 @@ class BacksteppingARC(Controller):
         self._theta_M_in = theta_M
         self._delta_in = delta_bound
         self._theta0_in = theta0
-        self.modes = _modes(mode)
+        self.modes = _modes("ARC" if mode is None else mode)
         try:
             self.rho = float(rho)
         except (TypeError, ValueError):
