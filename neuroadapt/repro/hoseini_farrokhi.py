@@ -214,6 +214,9 @@ def _figures(out_dir, flex, xi, tora=None):
     plant, ctrl, res, cases = flex
     tr = res.trajectory
     t = tr.t
+    # members frozen by the divergence guard are drawn up to their divergence time only
+    gone = np.where(res.diverged[None, :], t[:, None] > np.nan_to_num(res.diverged_time, nan=np.inf)[None, :], False)
+    xi = np.where(gone[:, :, None], np.nan, xi)
     names = [c[0] for c in cases]
     lab = ["z1", "z2", "eta1", "eta2"]
 
@@ -224,8 +227,9 @@ def _figures(out_dir, flex, xi, tora=None):
             ax[k].plot(t, xi[:, i_nn, k], "-", label="proposed")
             ax[k].set_ylabel(lab[k])
             ax[k].set_ylim(-5, 5)
-        ax[4].plot(t, tr["u"][:, i_lqr, 0], ":")
-        ax[4].plot(t, tr["u"][:, i_nn, 0], "-")
+        u_all = np.where(gone, np.nan, tr["u"][:, :, 0])
+        ax[4].plot(t, u_all[:, i_lqr], ":")
+        ax[4].plot(t, u_all[:, i_nn], "-")
         ax[4].set_ylabel("tau (N m)")
         ax[4].set_ylim(-20, 20)
         ax[4].set_xlabel("t (s)")
