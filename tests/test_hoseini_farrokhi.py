@@ -315,3 +315,18 @@ def test_reproduce_quick_exit_zero_and_json_shape():
     for c in obj["claims"]:
         assert set(c) == {"id", "claim", "paper_value", "measured", "status"}
         assert all(isinstance(v, str) for v in c.values())
+
+
+def test_protocol_summary_counts_per_case():
+    from neuroadapt.repro.hoseini_farrokhi import protocol_summary
+
+    # 4 cases: LQR + observer in the first half, neuro-adaptive in the second, same cases
+    pr = dict(ok=np.array([1, 0, 0, 0, 1, 1, 0, 0], bool), final=np.array([.01, 1, 2, .5, .01, .02, 3, np.nan]),
+              n0=np.ones(8), max_norm=np.array([1, 1, 20, 1, 1, 1, 1, np.inf]),
+              diverged=np.array([0, 0, 0, 0, 0, 0, 0, 1], bool))
+    s = protocol_summary(pr)
+    assert s["B"] == 4
+    assert (s["lqr"]["stabilised"], s["nn"]["stabilised"]) == (1, 2)
+    assert (s["lqr"]["left_region"], s["nn"]["left_region"]) == (1, 1)
+    assert s["lqr"]["median_ratio"] == pytest.approx(0.5) and s["nn"]["median_ratio"] == pytest.approx(0.02)
+    assert (s["only_lqr"], s["only_nn"], s["both"]) == (0, 1, 1)

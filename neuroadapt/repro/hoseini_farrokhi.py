@@ -199,9 +199,30 @@ def protocol_batch(B: int, seed: int, T: float = 20.0, dt: float = 5e-3, variant
     xi = res.trajectory["plant.x"] @ plant.normal_form_matrix().numpy().T
     n = np.linalg.norm(xi, axis=2)
     n0 = np.linalg.norm(np.vstack([xi0, xi0]), axis=1)
-    ok = (~res.diverged) & (np.nanmax(np.where(np.isfinite(n), n, np.inf), axis=0) < 10) & (n[-1] < 0.05 * n0)
+    maxn = np.nanmax(np.where(np.isfinite(n), n, np.inf), axis=0)
+    ok = (~res.diverged) & (maxn < 10) & (n[-1] < 0.05 * n0)
     return dict(frac_lqr=float(ok[:B].mean()), frac_nn=float(ok[B:].mean()), ok=ok, k_c=k_c, k_o=k_o,
-                final=n[-1], n0=n0, wall=res.wall_time)
+                final=n[-1], n0=n0, max_norm=maxn, diverged=np.asarray(res.diverged), wall=res.wall_time)
+
+
+def protocol_summary(pr: dict) -> dict:
+    """Per-case statistics of a :func:`protocol_batch` result (first half LQR + observer, second half
+    neuro-adaptive, same cases): counts, region exits, final-norm ratios ‖ξ(T)‖/‖ξ(0)‖ (median over the
+    members that did not leave the region), and the cases only one of the two stabilises."""
+    ok = np.asarray(pr["ok"], dtype=bool)
+    B = ok.size // 2
+    ratio = np.asarray(pr["final"]) / np.asarray(pr["n0"])
+    left = np.asarray(pr["diverged"], dtype=bool) | ~(np.asarray(pr["max_norm"]) < 10)
+    out = dict(B=int(B))
+    for name, sl in (("lqr", slice(0, B)), ("nn", slice(B, 2 * B))):
+        r = ratio[sl][~left[sl]]
+        out[name] = dict(stabilised=int(ok[sl].sum()), frac=float(ok[sl].mean()), left_region=int(left[sl].sum()),
+                         median_ratio=float(np.median(r)) if r.size else float("nan"),
+                         min_ratio=float(r.min()) if r.size else float("nan"))
+    out["only_lqr"] = int((ok[:B] & ~ok[B:]).sum())
+    out["only_nn"] = int((ok[B:] & ~ok[:B]).sum())
+    out["both"] = int((ok[:B] & ok[B:]).sum())
+    return out
 
 
 # ---------------------------------------------------------------------------- figures
@@ -334,6 +355,7 @@ def run(quick: bool = True, out_dir: Optional[str] = None, progress: bool = Fals
             super().append(c)
 
     claims: List[Claim] = _Claims()
+    p2 = None
 
     # ---- C1: model consistency
     A, b, c = design_model(1.15, 0.8, 3.0, "c")
@@ -487,9 +509,15 @@ def run(quick: bool = True, out_dir: Optional[str] = None, progress: bool = Fals
                             "NN clearly above LQR", "full mode only (256 members x 20 s)", "FULL ONLY"))
     else:
         pr = protocol_batch(256, seed=2, T=20.0, dt=5e-3)
+        p2 = protocol_summary(pr)
+        lq, nn = p2["lqr"], p2["nn"]
         claims.append(Claim("P2", "part 2: model (a), U[0.8,1.2] factors, fraction stabilised LQR vs NN (seed B, 256)",
                             "NN clearly above LQR",
-                            f"LQR+obs {pr['frac_lqr']:.3f}, neuro-adaptive (as printed) {pr['frac_nn']:.3f}", "INFO"))
+                            f"LQR+obs {lq['frac']:.3f} ({lq['stabilised']}/{p2['B']}), neuro-adaptive (as printed) "
+                            f"{nn['frac']:.3f} ({nn['stabilised']}/{p2['B']}); left region {lq['left_region']} / "
+                            f"{nn['left_region']}; median |xi(T)|/|xi(0)| (not left) {_sig(lq['median_ratio'])} / "
+                            f"{_sig(nn['median_ratio'])}; only LQR {p2['only_lqr']}, only NN {p2['only_nn']}, "
+                            f"both {p2['both']}", "INFO"))
         log("P2 done", time.perf_counter() - tic)
     wall = time.perf_counter() - tic
     if out_dir:
@@ -499,7 +527,7 @@ def run(quick: bool = True, out_dir: Optional[str] = None, progress: bool = Fals
         except Exception as exc:  # figures are a by-product; never lose the claims
             log("figures failed:", exc)
         with open(os.path.join(out_dir, "results.json"), "w") as fh:
-            json.dump({"mode": "quick" if quick else "full", "wall_s": wall, "flexible_link": fl,
+            json.dump({"mode": "quick" if quick else "full", "wall_s": wall, "flexible_link": fl, "part2_seed_B": p2,
                        "claims": [c_.__dict__ for c_ in claims]}, fh, indent=1, default=str)
     log(f"wall time {wall:.1f} s")
     return list(claims)
