@@ -10,25 +10,38 @@ The curated public API; every name below is documented in its own module.
 """
 __version__ = "0.1.0"
 
-from .approximators import Approximator, GaussianRBF, KnownRegressor, PlantRegressor
-from .controllers import MRAC, PID, Controller, LQRController, lqr, lyapunov_P
+from . import actuators, analysis, approximators, controllers, estimators, laws, observers, plants, reference, sim
+from .actuators import AdaptiveDeadZoneInverse, Backlash, Saturation
+from .analysis import compute_metrics
+from .approximators import MLP, Approximator, FuzzyBasis, GaussianRBF, KnownRegressor, PlantRegressor, TakagiSugeno
+from .controllers import (MRAC, NNMRAC, PID, BacksteppingARC, Controller, DirectAdaptiveFuzzy,
+                          DynamicInversionController, LQRController, NLPAdaptiveController, NNOutputFeedback,
+                          TaoBackstepping, lqr, lyapunov_P)
 from .errors import BuildError, ConfigError, NeuroadaptError
 from .laws import (AdaptiveLaw, BoxProjection, DeadZone, EModification, Gradient, LawTerm, NormBallProjection,
-                   OptimalControlModification, OutputWeighting, Projection, SigmaModification)
+                   OptimalControlModification, OutputWeighting, Projection, SigmaModification, TwoLayerLaw)
+from .observers import DiscreteKalman, HighGainObserver, KalmanBucy, Luenberger, Observer, TappedDelayLine
 from .plants import DampedPendulum, LinearPlant, MatchedUncertaintyPlant, Plant, ScalarUncertain, StribeckMass, WingRock
-from .reference import (Command, Constant, Doublet, FilteredStep, ReferenceModel, Sine, SquareWave, Step,
-                        SumOfSines)
+from .reference import (AnalyticSines, Command, Constant, Doublet, FilteredStep, ReferenceModel, Sine, SquareWave,
+                        Step, SumOfSines)
 from .registry import register
 from .sim import Block, ClosedLoop, SimResult, StateDecl, Trajectory
 
 __all__ = [
-    "Approximator", "GaussianRBF", "KnownRegressor", "PlantRegressor",
-    "Controller", "MRAC", "PID", "LQRController", "lqr", "lyapunov_P",
+    "actuators", "analysis", "approximators", "controllers", "estimators", "laws", "observers", "plants",
+    "reference", "sim",
+    "Approximator", "GaussianRBF", "KnownRegressor", "PlantRegressor", "MLP", "FuzzyBasis", "TakagiSugeno",
+    "Controller", "MRAC", "NNMRAC", "PID", "LQRController", "lqr", "lyapunov_P", "BacksteppingARC",
+    "DirectAdaptiveFuzzy", "DynamicInversionController", "NLPAdaptiveController", "NNOutputFeedback",
+    "TaoBackstepping",
+    "Observer", "Luenberger", "DiscreteKalman", "KalmanBucy", "HighGainObserver", "TappedDelayLine",
+    "AdaptiveDeadZoneInverse", "Backlash", "Saturation", "compute_metrics",
     "NeuroadaptError", "ConfigError", "BuildError",
     "AdaptiveLaw", "LawTerm", "Projection", "DeadZone", "Gradient", "SigmaModification", "EModification",
-    "OptimalControlModification", "OutputWeighting", "NormBallProjection", "BoxProjection",
+    "OptimalControlModification", "OutputWeighting", "NormBallProjection", "BoxProjection", "TwoLayerLaw",
     "Plant", "MatchedUncertaintyPlant", "LinearPlant", "WingRock", "ScalarUncertain", "StribeckMass",
     "DampedPendulum",
     "Command", "Constant", "Step", "FilteredStep", "Sine", "SumOfSines", "Doublet", "SquareWave", "ReferenceModel",
+    "AnalyticSines",
     "register", "Block", "StateDecl", "ClosedLoop", "SimResult", "Trajectory",
 ]

@@ -1,8 +1,30 @@
-"""Controllers: classical (LQR, PID) and adaptive (MRAC with linear-in-parameters networks, NN-MRAC with an
-all-layer-adapted MLP)."""
+"""Controllers: classical (LQR, PID, PD, computed torque) and adaptive — MRAC with linear-in-parameters
+networks, NN-MRAC with an all-layer-adapted MLP, dynamic inversion with adaptive augmentation, adaptive
+robust / deterministic robust / adaptive backstepping, Tao's backstepping behind a dead-zone inverse,
+min–max control of nonlinearly parametrized plants, direct adaptive fuzzy MIMO control and neuro-adaptive
+output feedback.
+
+Importing the package registers every controller under its config ``type`` name.
+"""
+from .backstepping import BacksteppingARC, DerivativeReference, SineWithDerivatives, backstepping_ac, backstepping_drc
 from .base import Controller
+from .direct_adaptive_fuzzy import (DirectAdaptiveFuzzy, FeedbackLinearization, ProductFeatures, check_p3,
+                                    spooner_passino)
+from .dynamic_inversion import AffineFeatures, DynamicInversionController, pi_error_system
 from .linear import LQRController, PID, lqr, lyapunov_P, model_matching_gains
 from .mrac import MRAC
+from .mrac_deadzone import MRACDeadZone
+from .nlp_adaptive import NLPAdaptiveController, NLPTerm, ReactorNLPController, StribeckNLPController
 from .nn_mrac import NNMRAC
+from .nn_output_feedback import NNOutputFeedback
+from .robot_baselines import ComputedTorque, JointPD
+from .tao_backstepping import SmoothModification, TaoBackstepping
+from .tora_backstepping import TORABacksteppingStandIn
 
-__all__ = ["Controller", "MRAC", "NNMRAC", "LQRController", "PID", "lqr", "lyapunov_P", "model_matching_gains"]
+__all__ = ["Controller", "MRAC", "NNMRAC", "LQRController", "PID", "lqr", "lyapunov_P", "model_matching_gains",
+           "BacksteppingARC", "backstepping_drc", "backstepping_ac", "DerivativeReference", "SineWithDerivatives",
+           "DirectAdaptiveFuzzy", "spooner_passino", "FeedbackLinearization", "ProductFeatures", "check_p3",
+           "DynamicInversionController", "AffineFeatures", "pi_error_system", "MRACDeadZone",
+           "NLPAdaptiveController", "NLPTerm", "StribeckNLPController", "ReactorNLPController",
+           "NNOutputFeedback", "JointPD", "ComputedTorque", "TaoBackstepping", "SmoothModification",
+           "TORABacksteppingStandIn"]

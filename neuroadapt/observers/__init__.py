@@ -11,7 +11,8 @@ from .delay_line import TappedDelayLine
 from .high_gain import HighGainObserver
 from .kalman import DiscreteKalman, KalmanBucy, KalmanFilter, discretize
 from .luenberger import Luenberger, lqe_gain, place_observer_gain
+from .nlp_adaptive_observer import NLPAdaptiveObserver
 
 __all__ = ["Observer", "Luenberger", "place_observer_gain", "lqe_gain", "KalmanFilter", "DiscreteKalman",
            "KalmanBucy", "discretize", "HighGainObserver", "TappedDelayLine", "ObserverBank", "linear_model",
-           "output_matrix"]
+           "output_matrix", "NLPAdaptiveObserver"]
