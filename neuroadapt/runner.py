@@ -180,9 +180,46 @@ def execute(config, progress: Optional[bool] = None):
     cfg = _cfg.resolve(config)
     loop, kw = _cfg.build(cfg)
     n_steps = int(round(kw["T"] / kw["dt"]))
+    window = cfg["sim"].get("health_window", 1.0)
+    if window is not None and _health_applies(loop, kw, n_steps):
+        kw = dict(kw, record=list(kw.get("record") or []) + ["phi"])
     result = loop.simulate(progress=_auto_progress(progress, n_steps), **kw)
     metrics = result.metrics(**_cfg.metrics_kwargs(cfg))
+    if window is not None and getattr(loop.controller, "law", None) is not None:
+        from .analysis.health import adaptation_health, health_metrics
+
+        health = adaptation_health(result, loop.controller, window=float(window), theta_star=_theta_star(loop))
+        result.info["health"] = health
+        metrics.update(health_metrics(health))
     return cfg, result, metrics
+
+
+#: Largest recorded feature history (B × samples × features, float64 entries) kept for the excitation metric.
+HEALTH_MAX_ENTRIES = 2 ** 25
+
+
+def _health_applies(loop, kw: dict, n_steps: int) -> bool:
+    """True when the controller adapts a law over features ``phi`` small enough to record."""
+    ctrl = loop.controller
+    if getattr(ctrl, "law", None) is None:
+        return False
+    net = getattr(ctrl, "network", None)
+    m = getattr(net, "n_features", None) or getattr(net, "hidden", None)
+    if m is None:
+        return False
+    samples = n_steps // int(kw.get("record_every") or 1) + 1
+    B = int(kw.get("batch") or 1)
+    return B * samples * int(m) <= HEALTH_MAX_ENTRIES
+
+
+def _theta_star(loop):
+    """Ideal weights when the controller uses the plant's exact regressor (``PlantRegressor``), else None."""
+    from .approximators.rbf import PlantRegressor
+
+    net = getattr(loop.controller, "network", None)
+    if isinstance(net, PlantRegressor) and hasattr(loop.plant, "W_true"):
+        return loop.plant.W_true
+    return None
 
 
 def write_outputs(tmp: Path, cfg: dict, result, metrics: dict, figures: bool = True,
@@ -203,7 +240,18 @@ def write_outputs(tmp: Path, cfg: dict, result, metrics: dict, figures: bool = T
 
         for k, p in figures_for_run(cfg, result.trajectory, metrics, str(tmp), labels=labels).items():
             files[k] = os.path.basename(p)
+        if result.info.get("health"):
+            from .viz import plot_health, save
+
+            fig = plot_health(result.info["health"], labels=labels or _viz_labels(cfg), title=cfg.get("name", ""))
+            files["health"] = os.path.basename(save(fig, str(tmp / "health.png")))
     return files
+
+
+def _viz_labels(cfg):
+    from .viz.figures import member_labels
+
+    return member_labels(cfg)
 
 
 def run_to_dir(config, out_dir, overwrite: bool = False, figures: bool = True, progress: Optional[bool] = None,

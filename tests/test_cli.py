@@ -52,7 +52,7 @@ def test_run_shipped_config_writes_every_output(tmp_path):
     p = subprocess.run(_command() + ["run", str(cfg_path), "--out", str(out)], capture_output=True, text=True,
                        env=_env(), timeout=120)
     assert p.returncode == 0, p.stderr
-    assert sorted(os.listdir(out)) == sorted(runner.RUN_FILES)
+    assert sorted(os.listdir(out)) == sorted(runner.RUN_FILES + ("health.png",))
     assert str(out) in p.stdout
     assert p.stderr == ""  # no progress bar when stdout/stderr are not terminals
     resolved = resolve(cfg_path)
@@ -268,7 +268,7 @@ def test_demo_shows_mrac_high_frequency_control_against_clean_ocm(tmp_path, caps
     assert cli.main(["demo", "--out", str(out)]) == 0
     cpu = time.process_time() - cpu  # CPU seconds: the bound holds however busy the machine is
     text = capsys.readouterr().out
-    assert sorted(os.listdir(out)) == sorted(runner.RUN_FILES + ("control.png",))
+    assert sorted(os.listdir(out)) == sorted(runner.RUN_FILES + ("control.png", "health.png"))
     m = json.loads((out / "metrics.json").read_text())
     hf_mrac, hf_ocm = m["hf_fraction_u"]
     assert hf_mrac > 0.2 and hf_ocm < 0.05 and hf_mrac > 10 * hf_ocm

@@ -129,15 +129,22 @@ def test_resolved_config_lists_every_constructor_parameter(path):
     cfg = resolve(path)
     injected = {"plant", "network", "law"}
     for sec, kind in (("plant", "plant"), ("network", "network"), ("controller", "controller"),
-                      ("reference", "reference"), ("ref_model", "ref_model")):
+                      ("reference", "reference"), ("ref_model", "ref_model"), ("observer", "observer")):
+        if sec not in cfg:
+            assert sec == "observer", sec
+            continue
         obj = registry.lookup(kind, cfg[sec]["type"])
         params = set(registry.parameters(obj)) - injected
         assert set(cfg[sec]) - {"type"} == params, sec
-    for t in cfg["law"]["terms"]:
-        assert set(t) - {"type"} == set(registry.parameters(registry.lookup("law_term", t["type"])))
-    assert set(cfg["law"]) == {"Gamma", "terms", "projection", "dead_zone", "exact"}
+    if "law" in cfg:
+        for t in cfg["law"]["terms"]:
+            assert set(t) - {"type"} == set(registry.parameters(registry.lookup("law_term", t["type"])))
+        assert set(cfg["law"]) == {"Gamma", "terms", "projection", "dead_zone", "exact"}
+    else:  # the all-layer MLP controller carries its gains itself
+        assert cfg["controller"]["type"] == "nn_mrac"
     sim_params = set(inspect.signature(__import__("neuroadapt").ClosedLoop.simulate).parameters)
-    assert {k for k in cfg["sim"] if k != "hf_cutoff"} <= sim_params
+    assert build(cfg)[0] is not None
+    assert {k for k in cfg["sim"] if k not in ("hf_cutoff", "health_window")} <= sim_params
     assert cfg["sim"]["batch"] == 1 and cfg["sim"]["method"] == "rk4" and cfg["sim"]["hf_cutoff"] == 10.0
     assert resolve(cfg) == cfg  # idempotent
 
@@ -156,7 +163,7 @@ def test_reference_case_matches_its_specification():
     t = torch.tensor(2.0, dtype=torch.float64)
     assert loop.reference(t).item() == pytest.approx(np.sin(1.0) + 0.5 * np.sin(2.6), abs=1e-15)
     assert kw == {"T": 20.0, "dt": 1e-3, "batch": 1, "method": "rk4", "control_period": None, "delay": None,
-                  "bound": 1e8, "record_every": 1, "final_window": 0.2, "record": None}
+                  "bound": 1e8, "record_every": 1, "final_window": 0.2, "record": None, "compile": "auto"}
     x0 = loop.initial_state(1)
     assert x0["plant.x"].tolist() == [[1.0, 0.0]] and x0["ref.x_m"].tolist() == [[0.0, 0.0]]
     assert float(x0["ctrl.Theta"].abs().max()) == 0.0

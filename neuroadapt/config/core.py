@@ -320,9 +320,10 @@ def _sim_defaults() -> Dict[str, inspect.Parameter]:
 
     p = _signature(ClosedLoop.simulate)[0]
     keys = ("T", "dt", "method", "batch", "control_period", "delay", "bound", "record_every", "final_window",
-            "record")
+            "record", "compile")
     out = {k: p[k] for k in keys}
     out["hf_cutoff"] = _signature(compute_metrics)[0]["hf_cutoff"]
+    out["health_window"] = inspect.Parameter("health_window", inspect.Parameter.KEYWORD_ONLY, default=1.0)
     return out
 
 
@@ -390,6 +391,12 @@ def _resolve_sim(spec) -> dict:
     rec = out["record"]
     if rec is not None and (not isinstance(rec, list) or not all(isinstance(r, str) for r in rec)):
         raise ConfigError("sim.record", f"expected a list of signal names, got {_show(rec)}")
+    if out["compile"] not in ("auto", True, False):
+        raise ConfigError("sim.compile", f"must be 'auto', true or false, got {_show(out['compile'])}")
+    hw = out["health_window"]
+    if hw is not None and (not _is_number(hw) or not math.isfinite(hw) or hw <= 0):
+        raise ConfigError("sim.health_window", f"must be a window in seconds > 0, or null for no adaptation-health "
+                                               f"metrics, got {_show(hw)}")
     return out
 
 
@@ -585,7 +592,7 @@ def sim_kwargs(cfg: dict) -> dict:
     """Keyword arguments of :meth:`ClosedLoop.simulate` from a resolved config's ``sim`` section."""
     s = cfg["sim"]
     return {k: s[k] for k in ("T", "dt", "batch", "method", "control_period", "delay", "bound", "record_every",
-                              "final_window", "record")}
+                              "final_window", "record", "compile")}
 
 
 def metrics_kwargs(cfg: dict) -> dict:

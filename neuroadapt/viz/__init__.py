@@ -4,8 +4,8 @@
 >>> fig = plot_run(result.trajectory, title=run_title(cfg), labels=member_labels(cfg), metrics=result.metrics())
 >>> save(fig, "run.png")
 """
-from .figures import (brief, figures_for_run, law_summary, member_labels, plot_control_comparison, plot_run,
-                      run_title, save)
+from .figures import (brief, figures_for_run, law_summary, member_labels, plot_control_comparison, plot_health,
+                      plot_run, run_title, save)
 
 __all__ = ["plot_run", "plot_control_comparison", "run_title", "member_labels", "law_summary", "brief", "save",
-           "figures_for_run"]
+           "figures_for_run", "plot_health"]

@@ -389,3 +389,55 @@ def figures_for_run(cfg: Mapping, traj, metrics: Optional[Mapping] = None, out_d
     fig = plot_run(traj, title=run_title(cfg), labels=labels, metrics=metrics)
     paths = {"run": save(fig, os.path.join(out_dir, "run.png"))}
     return paths
+
+
+def plot_health(health: Mapping, labels: Optional[Sequence[str]] = None, title: str = "",
+                max_members: int = 8) -> Figure:
+    """Adaptation health of a run (:func:`neuroadapt.analysis.health.adaptation_health`).
+
+    Panels: ‖Θ̂‖_F (with the projection margin when a projection is used), the excitation
+    λ_min of the sliding-window feature Gram matrix (log scale), ``V_e = eᵀPe`` (log scale) and,
+    when the ideal weights are known, ``V̇`` of the full Lyapunov function beside the bound −eᵀQe.
+    """
+    t = np.asarray(health["t"])
+    panels = [k for k in ("weight_norm", "excitation", "V_e", "V_dot") if k in health]
+    if not panels:
+        panels = ["none"]
+    fig = Figure(figsize=(11, 2.0 * len(panels) + 1.0), layout="constrained")
+    FigureCanvasAgg(fig)
+    axes = np.atleast_1d(fig.subplots(len(panels), 1, sharex=True))
+    some = next((health[k] for k in ("weight_norm", "V_e", "excitation") if k in health), None)
+    B = 1 if some is None else some.shape[1]
+    shown = list(range(min(B, max_members)))
+    if labels is None or len(labels) != B:
+        labels = [f"member {b}" for b in range(B)] if B > 1 else [""]
+    col = _colors(len(shown))
+    for ax, k in zip(axes, panels):
+        if k == "none":
+            ax.text(0.5, 0.5, "no adaptation-health signals recorded", ha="center", va="center",
+                    transform=ax.transAxes)
+            continue
+        for i, b in enumerate(shown):
+            lab = labels[b] or None
+            if k == "weight_norm":
+                ax.plot(t, health[k][:, b], color=col[i], label=lab)
+                if "proj_margin" in health:
+                    ax.plot(t, health[k][:, b] + health["proj_margin"][:, b], color=col[i], ls=":", lw=0.8)
+            elif k == "excitation":
+                ax.semilogy(health["excitation_t"], np.maximum(health[k][:, b], 1e-16), color=col[i], label=lab)
+            elif k == "V_e":
+                ax.semilogy(t, np.maximum(health[k][:, b], 1e-300), color=col[i], label=lab)
+            elif k == "V_dot":
+                ax.plot(t, health[k][:, b], color=col[i], label=lab)
+                if "V_dot_bound" in health:
+                    ax.plot(t, health["V_dot_bound"][:, b], color=col[i], ls="--", lw=0.8)
+    ylab = {"weight_norm": "‖Θ̂‖_F" + (" (dotted: bound)" if "proj_margin" in health else ""),
+            "excitation": "λ_min window Gram", "V_e": "eᵀPe", "V_dot": "dV/dt (dashed: −eᵀQe)"}
+    for ax, k in zip(axes, panels):
+        ax.set_ylabel(ylab.get(k, ""))
+        ax.grid(True, alpha=0.3)
+    axes[-1].set_xlabel("t (s)")
+    if any(labels[b] for b in shown):
+        axes[0].legend(loc="upper right", fontsize=8)
+    fig.suptitle(("adaptation health — " + title) if title else "adaptation health", fontsize=10)
+    return fig
