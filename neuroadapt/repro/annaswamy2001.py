@@ -415,7 +415,7 @@ def reactor_claims(quick: bool) -> List[Claim]:
     :class:`StirredTankReactor` / :class:`ReactorNLPController`, T*_oper = 50 K, 30 s at dt = 0.05 s."""
     if quick:
         return [Claim("R1", "reactor (9.80), min–max: signals bounded over the run (ours)", "chapter: no numbers",
-                      "needs about 5 min of eager loop (grid LP per stage)", "FULL ONLY"),
+                      "full mode only (about 10 s: a grid LP at every RK4 stage), outside the quick budget", "FULL ONLY"),
                 Claim("R2", "reactor: final-25 % max|e_c| of min–max below the linear-adaptive controller's (ours)",
                       "chapter: min–max beat linear adaptive", "needs the full run", "FULL ONLY")]
     from ..controllers.nlp_adaptive import ReactorNLPController
