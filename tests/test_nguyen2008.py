@@ -132,6 +132,47 @@ def test_member_exact_update_matches_a_stiff_solver_and_explicit_members_use_the
     assert torch.allclose(r[3], full[3]) and torch.allclose(r[:3], torch.zeros_like(r[:3]))  # ...and fully explicit
 
 
+def test_member_exact_update_decides_the_diagonal_fast_path_once_and_both_paths_agree():
+    """The diagonal-N branch (decided in bind) equals the general matrix-exponential branch; a non-diagonal
+    damping matrix takes the general branch and still matches a stiff solver."""
+    from scipy.integrate import solve_ivp
+
+    g = torch.Generator().manual_seed(7)
+    A_c, b, P = pi_error_system([4.9, 3.5, 2.8], [12.25, 6.25, 4.0])
+    Bn, m, p = 3, 9, 3
+    G = torch.tensor([1e4, 1e6, 1e7], dtype=F64)
+    nu = torch.tensor([0.033, 0.1, 0.33], dtype=F64)
+    law = MemberExactLaw(G, [na.Gradient(), na.OptimalControlModification(nu)], exact_mask=[True, True, True])
+    law.bind({"P": P, "B": b, "A_c": A_c}, {"e"}, m, p)
+    assert law._diag_N
+    Th = torch.randn(Bn, m, p, generator=g, dtype=F64)
+    Phi = 0.3 * torch.randn(Bn, m, generator=g, dtype=F64)
+    e = torch.randn(Bn, 6, generator=g, dtype=F64)
+    fast = law.exact_update(Th, Phi, {"e": e}, 1e-3)
+    law._diag_N = False
+    general = law.exact_update(Th, Phi, {"e": e}, 1e-3)
+    assert torch.allclose(fast, general, rtol=1e-10, atol=1e-12)
+    # a full damping matrix (random Hurwitz A_c, random B): general branch, checked against Radau
+    n = 4
+    A2, Q2 = _hurwitz(n, g), _rand_spd(n, g)
+    P2 = na.lyapunov_P(A2, Q2)
+    B2 = torch.randn(n, 2, generator=g, dtype=F64)
+    law2 = MemberExactLaw(torch.tensor([1e5, 1e6], dtype=F64), [na.Gradient(), na.OptimalControlModification(0.2)],
+                          exact_mask=[True, True])
+    law2.bind({"P": P2, "B": B2, "A_c": A2}, {"e"}, 5, 2)
+    assert not law2._diag_N
+    Th2 = torch.randn(2, 5, 2, generator=g, dtype=F64)
+    Phi2 = 0.3 * torch.randn(2, 5, generator=g, dtype=F64)
+    e2_ = torch.randn(2, n, generator=g, dtype=F64)
+    new = law2.exact_update(Th2, Phi2, {"e": e2_}, 1e-3)
+
+    def f(t, y):
+        return law2.full_rate(torch.as_tensor(y).reshape(2, 5, 2), Phi2, {"e": e2_}).reshape(-1).numpy()
+
+    ref = solve_ivp(f, (0, 1e-3), Th2.reshape(-1).numpy(), method="Radau", rtol=1e-12, atol=1e-12).y[:, -1]
+    assert torch.allclose(new, torch.as_tensor(ref).reshape(2, 5, 2), rtol=1e-8, atol=1e-9)
+
+
 # ============================================================================ aircraft stand-in
 def test_transport_model_is_the_sheet_model_and_damage_scales_the_increments():
     pl = TransportRateModel(damage=[0.0, 0.5, 1.0])

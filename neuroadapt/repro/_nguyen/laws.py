@@ -42,6 +42,15 @@ class MemberExactLaw(AdaptiveLaw):
         self.all_exact = bool(m.all())
         self.none_exact = not bool(m.any())
 
+    def bind(self, const, signals, m, p, owner="controller"):
+        super().bind(const, signals, m, p, owner)
+        # the damping matrix N of the terms along ΓΦ is constant (ν and BᵀPA_c⁻¹B are fixed at build time), so
+        # whether it is diagonal is decided once here and the update has no branch on tensor values
+        N = self._damping(p, torch.float64, "cpu")
+        off = (N - torch.diag_embed(torch.diagonal(N, dim1=-2, dim2=-1))).abs().max().item()
+        self._diag_N = p == 1 or off <= 1e-13 * max(1.0, N.abs().max().item())
+        return self
+
     def rate(self, Theta, Phi, signals):
         """Explicit part of ``dΘ/dt``: every term for the explicit members, the terms not along ``ΓΦ`` for the
         exact ones (one pass over the terms)."""
@@ -90,8 +99,7 @@ class MemberExactLaw(AdaptiveLaw):
         s_eff = s if dz is None else s * dz
         w = torch.bmm(Phi.unsqueeze(1), Theta).squeeze(1)  # (B, p)
         n = torch.diagonal(N, dim1=-2, dim2=-1)  # (1|B, p)
-        off = float((N - torch.diag_embed(n)).abs().max()) if p > 1 else 0.0
-        if off <= 1e-13 * max(1.0, float(n.abs().max())):
+        if self._diag_N:
             rowrate = c + w * n
             z = s_eff.unsqueeze(1) * n * dt
             small = z.abs() < 1e-8
