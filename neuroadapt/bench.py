@@ -1,0 +1,498 @@
+"""``neuroadapt bench``: the wing-rock benchmark, neuroadapt against hand-written peers in one process.
+
+The case is ``configs/wingrock_sigma.yaml`` (embedded below as :data:`CASE`): wing rock,
+7 x 7 Gaussian RBF + bias (50 features), MRAC with σ-modification (Γ = 10, σ = 0.01),
+RK4 at dt = 1e-3, 2 s of simulated time per variant.  Variants:
+
+``neuroadapt_b1``, ``neuroadapt_b1024``
+    :meth:`neuroadapt.sim.ClosedLoop.simulate` (compiled engine by default, ``--engine``).
+``numpy_loop_b1``
+    a plain numpy RK4 loop, one member.
+``numpy_vectorized_b1024``
+    the same loop on ``(B, ...)`` arrays.
+``scipy_solve_ivp_b1``
+    :func:`scipy.integrate.solve_ivp` (RK45, rtol = 1e-6, atol = 1e-9, ``t_eval`` on the dt grid).
+``python_control_b1``
+    :func:`control.input_output_response` with the same tolerances (skipped when python-control
+    is not installed).
+
+Speed is counted in dt-equivalent run-steps (B x T / dt) per second of steady-state wall time;
+compilation is excluded and reported beside it (``compile_s``).  A speed counts only when the
+variant's RMS tracking error ``sqrt(mean_k |x_k - x_m,k|^2)`` (k = 1 … N on the dt grid) agrees with
+the reference (the numpy loop) to 1e-6 for the fixed-step variants and 1e-4 for the adaptive
+ones; a variant that disagrees is reported with ``"agrees": false`` and left out of the ratios.
+
+``--json`` prints one JSON object on the last line of stdout.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import os
+import platform
+import sys
+import time
+from typing import Dict, List, Optional
+
+import numpy as np
+
+#: The benchmark case (identical to configs/wingrock_sigma.yaml; change both together).
+CASE = {
+    "name": "wingrock_sigma",
+    "plant": {"type": "wing_rock", "x0": [1.0, 0.0]},
+    "network": {"type": "rbf", "low": [-2.0, -2.0], "high": [2.0, 2.0], "n": 7, "width": 0.8, "bias": True},
+    "law": {"Gamma": 10.0, "terms": [{"type": "gradient"}, {"type": "sigma", "sigma": 0.01}]},
+    "controller": {"type": "mrac", "Q": [[1.0, 0.0], [0.0, 1.0]]},
+    "reference": {"type": "sum_of_sines", "amplitudes": [1.0, 0.5], "omegas": [0.5, 1.3]},
+    "ref_model": {"type": "second_order", "omega_n": 1.0, "zeta": 0.707, "x_m0": [0.0, 0.0]},
+    "sim": {"T": 20.0, "dt": 1.0e-3, "method": "rk4"},
+}
+
+W_TRUE = np.array([0.8, 0.2314, 0.6918, -0.6245, 0.0095, 0.0214])
+TOL_FIXED = 1e-6
+TOL_ADAPTIVE = 1e-4
+#: Targets of the issue (ratios measured in the same run).
+TARGETS = {"b1024_vs_numpy_vectorized": 15.0, "b1024_vs_solve_ivp": 90.0, "b1_vs_solve_ivp": 2.0}
+
+
+# ============================================================================ reference dynamics (numpy)
+class WingRockNumpy:
+    """The benchmark closed loop written out by hand in numpy (state ``[x_m (2), x (2), Θ (m)]``)."""
+
+    def __init__(self, n_grid: int = 7):
+        from scipy.linalg import solve_continuous_lyapunov
+
+        net = CASE["network"]
+        g = np.linspace(net["low"][0], net["high"][0], n_grid)
+        h = np.linspace(net["low"][1], net["high"][1], n_grid)
+        self.c = np.array([[a, b] for a in g for b in h])  # (nc, 2); the order does not matter (Θ(0) = 0)
+        self.inv2w2 = 1.0 / (2.0 * net["width"] ** 2)
+        self.m = len(self.c) + 1
+        wn, z = CASE["ref_model"]["omega_n"], CASE["ref_model"]["zeta"]
+        self.A_m = np.array([[0.0, 1.0], [-wn ** 2, -2 * z * wn]])
+        self.B_m = np.array([0.0, wn ** 2])
+        self.K_x = np.array([wn ** 2, 2 * z * wn])  # A - B K_x = A_m for A = [[0, 1], [0, 0]], B = [0, 1]
+        self.K_r = wn ** 2
+        P = solve_continuous_lyapunov(self.A_m.T, -np.eye(2))
+        self.PB = P[:, 1].copy()
+        self.Gamma = CASE["law"]["Gamma"]
+        self.sigma = CASE["law"]["terms"][1]["sigma"]
+        self.amp = np.array(CASE["reference"]["amplitudes"])
+        self.om = np.array(CASE["reference"]["omegas"])
+        self.x0 = np.array(CASE["plant"]["x0"])
+        self.n = 4 + self.m
+
+    def y0(self, B: Optional[int] = None) -> np.ndarray:
+        y = np.zeros(self.n)
+        y[2:4] = self.x0
+        return y if B is None else np.tile(y, (B, 1))
+
+    def r(self, t: float) -> float:
+        return float(np.sum(self.amp * np.sin(self.om * t)))
+
+    # one member: y (n,)
+    def f(self, t: float, y: np.ndarray) -> np.ndarray:
+        xm, x, th = y[0:2], y[2:4], y[4:]
+        x1, x2 = x[0], x[1]
+        r = self.r(t)
+        d = x - self.c
+        phi = np.empty(self.m)
+        phi[:-1] = np.exp(-(d[:, 0] * d[:, 0] + d[:, 1] * d[:, 1]) * self.inv2w2)
+        phi[-1] = 1.0
+        u = -(self.K_x[0] * x1 + self.K_x[1] * x2) + self.K_r * r - phi @ th
+        delta = W_TRUE @ np.array([1.0, x1, x2, abs(x1) * x2, abs(x2) * x2, x1 ** 3])
+        e = x - xm
+        dy = np.empty(self.n)
+        dy[0:2] = self.A_m @ xm + self.B_m * r
+        dy[2] = x2
+        dy[3] = u + delta
+        dy[4:] = self.Gamma * (phi * (e @ self.PB) - self.sigma * th)
+        return dy
+
+    # batch: Y (B, n)
+    def fb(self, t: float, Y: np.ndarray) -> np.ndarray:
+        xm, x, th = Y[:, 0:2], Y[:, 2:4], Y[:, 4:]
+        x1, x2 = x[:, 0], x[:, 1]
+        r = self.r(t)
+        d1 = x1[:, None] - self.c[None, :, 0]
+        d2 = x2[:, None] - self.c[None, :, 1]
+        phi = np.empty((Y.shape[0], self.m))
+        phi[:, :-1] = np.exp(-(d1 * d1 + d2 * d2) * self.inv2w2)
+        phi[:, -1] = 1.0
+        u = -(self.K_x[0] * x1 + self.K_x[1] * x2) + self.K_r * r - np.einsum("bm,bm->b", phi, th)
+        delta = (W_TRUE[0] + W_TRUE[1] * x1 + W_TRUE[2] * x2 + W_TRUE[3] * np.abs(x1) * x2
+                 + W_TRUE[4] * np.abs(x2) * x2 + W_TRUE[5] * x1 ** 3)
+        e = x - xm
+        dY = np.empty_like(Y)
+        dY[:, 0:2] = xm @ self.A_m.T + self.B_m[None, :] * r
+        dY[:, 2] = x2
+        dY[:, 3] = u + delta
+        dY[:, 4:] = self.Gamma * (phi * (e @ self.PB)[:, None] - self.sigma * th)
+        return dY
+
+
+def _rk4(f, t, y, dt):
+    h2 = 0.5 * dt
+    k1 = f(t, y)
+    k2 = f(t + h2, y + h2 * k1)
+    k3 = f(t + h2, y + h2 * k2)
+    k4 = f(t + dt, y + dt * k3)
+    return y + (dt / 6.0) * (k1 + 2.0 * (k2 + k3) + k4)
+
+
+def run_numpy_loop(T: float, dt: float) -> dict:
+    sysn = WingRockNumpy()
+    N = int(round(T / dt))
+    y = sysn.y0()
+    s = 0.0
+    tic = time.perf_counter()
+    for k in range(N):
+        y = _rk4(sysn.f, k * dt, y, dt)
+        e = y[2:4] - y[0:2]
+        s += float(e @ e)
+    wall = time.perf_counter() - tic
+    return {"rms": np.array([math.sqrt(s / N)]), "wall": wall, "batch": 1, "steps": N}
+
+
+def run_numpy_vectorized(T: float, dt: float, B: int) -> dict:
+    sysn = WingRockNumpy()
+    N = int(round(T / dt))
+    Y = sysn.y0(B)
+    s = np.zeros(B)
+    tic = time.perf_counter()
+    for k in range(N):
+        Y = _rk4(sysn.fb, k * dt, Y, dt)
+        E = Y[:, 2:4] - Y[:, 0:2]
+        s += (E * E).sum(1)
+    wall = time.perf_counter() - tic
+    return {"rms": np.sqrt(s / N), "wall": wall, "batch": B, "steps": N}
+
+
+def run_solve_ivp(T: float, dt: float) -> dict:
+    from scipy.integrate import solve_ivp
+
+    sysn = WingRockNumpy()
+    N = int(round(T / dt))
+    t_eval = np.arange(N + 1) * dt
+    tic = time.perf_counter()
+    sol = solve_ivp(sysn.f, (0.0, N * dt), sysn.y0(), method="RK45", rtol=1e-6, atol=1e-9, t_eval=t_eval)
+    wall = time.perf_counter() - tic
+    if not sol.success:
+        raise RuntimeError(f"solve_ivp failed: {sol.message}")
+    E = sol.y[2:4, 1:] - sol.y[0:2, 1:]
+    return {"rms": np.array([math.sqrt(float((E * E).sum(0).mean()))]), "wall": wall, "batch": 1, "steps": N,
+            "nfev": int(sol.nfev)}
+
+
+def run_python_control(T: float, dt: float) -> dict:
+    import control as ct
+
+    sysn = WingRockNumpy()
+    N = int(round(T / dt))
+    t = np.arange(N + 1) * dt
+    sys_ = ct.nlsys(lambda tt, x, u, params: sysn.f(tt, x), None, inputs=0, outputs=sysn.n, states=sysn.n,
+                    name="wingrock")
+    tic = time.perf_counter()
+    resp = ct.input_output_response(sys_, t, 0.0, sysn.y0(), solve_ivp_method="RK45",
+                                    solve_ivp_kwargs={"rtol": 1e-6, "atol": 1e-9})
+    wall = time.perf_counter() - tic
+    X = np.asarray(resp.states)
+    E = X[2:4, 1:] - X[0:2, 1:]
+    return {"rms": np.array([math.sqrt(float((E * E).sum(0).mean()))]), "wall": wall, "batch": 1, "steps": N}
+
+
+# ============================================================================ neuroadapt
+def build_case(n_grid: int = 7):
+    from .config import build, resolve
+
+    cfg = json.loads(json.dumps(CASE))
+    cfg["network"]["n"] = int(n_grid)
+    return build(resolve(cfg))
+
+
+def run_neuroadapt(T: float, dt: float, B: int, engine: str, dtype: str, device: str, repeats: int = 1) -> dict:
+    loop, _ = build_case()
+    return _simulate(loop, T, dt, B, engine, dtype, device, repeats)
+
+
+def _simulate(loop, T, dt, B, engine, dtype, device, repeats=1) -> dict:
+    import torch
+
+    comp = {"compiled": True, "eager": False, "auto": "auto"}[engine]
+    td = {"float64": torch.float64, "float32": torch.float32}[dtype]
+    best = None
+    first = None
+    tic_all = time.perf_counter()
+    for i in range(max(1, repeats)):
+        res = loop.simulate(T=T, dt=dt, batch=B, method="rk4", record_every=int(round(T / dt)), compile=comp,
+                            dtype=td, device=device)
+        info = res.info
+        if first is None:
+            first = info
+            acc = res.accum
+            rms = np.sqrt(acc["sum_e2"] / np.maximum(acc["n"], 1))
+        sps = info["steps_per_s"]
+        if best is None or sps > best["steps_per_s"]:
+            best = info
+    wall_all = time.perf_counter() - tic_all
+    sps = best["steps_per_s"]
+    return {"rms": rms, "wall": (best["timed_steps"] / sps) if sps else float("nan"), "batch": B,
+            "steps": first["n_steps"], "steps_per_s_member": sps, "engine": first["engine"],
+            "compile_s": float(first["compile_s"]), "compile_cache": first.get("compile_cache"),
+            "trace_s": first.get("trace_s"), "fallback": first.get("fallback"), "timed_steps": best["timed_steps"],
+            "repeats": max(1, repeats), "total_wall_s": wall_all}
+
+
+# ============================================================================ driver
+def machine_info(threads: int, device: str) -> dict:
+    import torch
+
+    cpu = platform.processor() or platform.machine()
+    try:
+        with open("/proc/cpuinfo") as fh:
+            for line in fh:
+                if line.startswith("model name"):
+                    cpu = line.split(":", 1)[1].strip()
+                    break
+    except OSError:
+        pass
+    info = {"cpu": cpu, "cores": os.cpu_count(), "torch_threads": threads, "torch": torch.__version__,
+            "numpy": np.__version__, "python": platform.python_version(), "platform": platform.platform(),
+            "device": device, "omp_wait_policy": os.environ.get("OMP_WAIT_POLICY", "(unset: libgomp default)")}
+    try:
+        info["load_avg_1min_at_start"] = os.getloadavg()[0]
+    except OSError:
+        pass
+    if device.startswith("cuda"):
+        info["gpu"] = torch.cuda.get_device_name(torch.device(device))
+    return info
+
+
+def _entry(name, r, tol, ref_rms, adaptive):
+    B = r["batch"]
+    if "steps_per_s_member" in r:
+        rsps = r["steps_per_s_member"] * B
+    else:
+        rsps = B * r["steps"] / r["wall"] if r["wall"] > 0 else float("nan")
+    err = float(np.max(np.abs(r["rms"] - ref_rms)))
+    e = {"run_steps_per_s": float(rsps), "rms_error": float(r["rms"][0]), "rms_spread": float(np.ptp(r["rms"])),
+         "batch": int(B), "sim_time_s": r["steps"] * 1e-3, "steady_wall_s": float(r["wall"]),
+         "rms_deviation": err, "tolerance": tol, "agrees": bool(err <= tol), "method": "adaptive" if adaptive else "fixed"}
+    for k in ("engine", "compile_s", "compile_cache", "trace_s", "fallback", "repeats", "nfev"):
+        if k in r:
+            e[k] = r[k]
+    return e
+
+
+def _fmt(x, nd=3):
+    if x is None or (isinstance(x, float) and not math.isfinite(x)):
+        return "-"
+    if abs(x) >= 1e6:
+        return f"{x / 1e6:.2f} M"
+    if abs(x) >= 1e3:
+        return f"{x / 1e3:.1f} k"
+    return f"{x:.{nd}g}"
+
+
+def build_parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog="neuroadapt bench", description="wing-rock benchmark: neuroadapt vs peers")
+    p.add_argument("--json", action="store_true", help="print one JSON object on the last line")
+    p.add_argument("--quick", action="store_true",
+                   help="tiny version (0.05 s simulated, B = 16 instead of 1024, eager engine, no scaling table)")
+    p.add_argument("--device", default="cpu", help="device of the neuroadapt variants (cpu, cuda, cuda:1 …)")
+    p.add_argument("--dtype", default="float64", choices=["float64", "float32"], help="dtype of the neuroadapt runs")
+    p.add_argument("--engine", default=None, choices=["compiled", "eager", "auto"],
+                   help="neuroadapt engine (default compiled; eager with --quick)")
+    p.add_argument("--threads", type=int, default=None, help="torch threads (default: the number of cores)")
+    p.add_argument("--T", type=float, default=None, help="simulated seconds per variant (default 2)")
+    p.add_argument("--batch", type=int, default=None, help="the large batch (default 1024)")
+    p.add_argument("--repeats", type=int, default=3, help="timed repeats of the neuroadapt variants (best counts)")
+    p.add_argument("--no-scaling", action="store_true", help="skip the scaling table")
+    p.add_argument("--omp-wait", default=None, choices=["passive", "active", "inherit"],
+                   help="OMP_WAIT_POLICY of the run (default passive: the bench re-runs itself in a child process "
+                        "with it set; on a machine shared with other jobs, spinning OpenMP threads cost the compiled "
+                        "B = 1024 kernel an order of magnitude). inherit: leave the environment as it is; "
+                        "the default with --quick")
+    p.add_argument("--budget", type=float, default=270.0,
+                   help="seconds the whole bench may take; scaling shapes that would overrun it are skipped")
+    return p
+
+
+#: (batch, RBF grid side) of the scaling table; (1, 7) and (1024, 7) are the main variants.
+SCALING_SHAPES = [(1, 7), (64, 7), (1024, 7), (4096, 7), (1024, 5), (1024, 10), (1024, 20)]
+
+
+def scaling_T(B: int, m: int, T: float = 2.0) -> float:
+    """Simulated seconds of a scaling shape: ``T``, shortened for the large shapes (work ~ B m T)."""
+    return round(max(0.2, min(T, T * 1024 * 50 / (B * m))), 1)
+
+
+def main(argv: Optional[List[str]] = None) -> int:
+    argv = list(sys.argv[1:] if argv is None else argv)
+    args = build_parser().parse_args(argv)
+    wait = args.omp_wait or ("inherit" if args.quick else "passive")
+    if wait != "inherit" and os.environ.get("OMP_WAIT_POLICY", "").lower() != wait:
+        # libgomp reads OMP_WAIT_POLICY once, when it is loaded: set it for a fresh interpreter
+        import subprocess
+
+        env = dict(os.environ, OMP_WAIT_POLICY=wait.upper())
+        return subprocess.call([sys.executable, "-m", "neuroadapt.bench", *argv], env=env)
+    import torch
+
+    t_start = time.perf_counter()
+    threads = args.threads or os.cpu_count() or 1
+    torch.set_num_threads(threads)
+    quick = args.quick
+    T = args.T if args.T is not None else (0.05 if quick else 2.0)
+    dt = CASE["sim"]["dt"]
+    Bbig = args.batch if args.batch is not None else (16 if quick else 1024)
+    engine = args.engine or ("eager" if quick else "compiled")
+    repeats = 1 if quick else max(1, args.repeats)
+    device = args.device
+    if device.startswith("cuda") and not torch.cuda.is_available():
+        print("neuroadapt bench: --device cuda but CUDA is not available", file=sys.stderr)
+        return 2
+    log = sys.stderr if args.json else sys.stdout
+
+    def say(msg):
+        print(msg, file=log, flush=True)
+
+    say(f"wing-rock benchmark: T = {T:g} s, dt = {dt:g}, threads = {threads}, device = {device}, "
+        f"dtype = {args.dtype}, engine = {engine}")
+    raw: Dict[str, dict] = {}
+    notes: Dict[str, str] = {}
+
+    def run(name, fn, *a):
+        say(f"  running {name} …")
+        tic = time.perf_counter()
+        try:
+            raw[name] = fn(*a)
+        except ModuleNotFoundError as exc:
+            notes[name] = f"not run: {exc}"
+        say(f"    done in {time.perf_counter() - tic:.1f} s")
+
+    run("numpy_loop_b1", run_numpy_loop, T, dt)
+    run("numpy_vectorized_b1024", run_numpy_vectorized, T, dt, Bbig)
+    run("scipy_solve_ivp_b1", run_solve_ivp, T, dt)
+    run("python_control_b1", run_python_control, T, dt)
+    run("neuroadapt_b1", run_neuroadapt, T, dt, 1, engine, args.dtype, device, repeats)
+    run("neuroadapt_b1024", run_neuroadapt, T, dt, Bbig, engine, args.dtype, device, repeats)
+    if device.startswith("cuda") and not quick:
+        run("neuroadapt_b65536", run_neuroadapt, T, dt, 65536, engine, args.dtype, device, 1)
+
+    ref = raw["numpy_loop_b1"]["rms"][0]
+    variants = {}
+    for name, r in raw.items():
+        adaptive = name.startswith(("scipy", "python_control"))
+        variants[name] = _entry(name, r, TOL_ADAPTIVE if adaptive else TOL_FIXED, ref, adaptive)
+    for name, why in notes.items():
+        variants[name] = {"run_steps_per_s": None, "rms_error": None, "batch": 1, "agrees": False, "note": why}
+
+    def sp(name):
+        v = variants.get(name)
+        return v["run_steps_per_s"] if v and v.get("agrees") else None
+
+    def ratio(a, b):
+        x, y = sp(a), sp(b)
+        return float(x / y) if x and y else None
+
+    ratios = {
+        "b1024_vs_numpy_vectorized": ratio("neuroadapt_b1024", "numpy_vectorized_b1024"),
+        "b1024_vs_solve_ivp": ratio("neuroadapt_b1024", "scipy_solve_ivp_b1"),
+        "b1_vs_solve_ivp": ratio("neuroadapt_b1", "scipy_solve_ivp_b1"),
+        "b1_vs_numpy_loop": ratio("neuroadapt_b1", "numpy_loop_b1"),
+        "b1024_vs_python_control": ratio("neuroadapt_b1024", "python_control_b1"),
+        "numpy_vectorized_vs_numpy_loop": ratio("numpy_vectorized_b1024", "numpy_loop_b1"),
+    }
+
+    # ------------------------------------------------------------- scaling
+    scaling = []
+    if not quick and not args.no_scaling:
+        say("  scaling table …")
+        compile_est = max([v.get("compile_s", 0.0) for k, v in variants.items() if k.startswith("neuroadapt")]
+                          + [0.0])
+        for B, ng in SCALING_SHAPES:
+            m = ng * ng + 1
+            row = {"batch": B, "centres": ng * ng, "features": m}
+            if ng == 7 and B in (1, Bbig) and engine != "auto":
+                src = variants["neuroadapt_b1" if B == 1 else "neuroadapt_b1024"]
+                row.update(run_steps_per_s=src["run_steps_per_s"], sim_time_s=T, compile_s=src.get("compile_s"),
+                           engine=src.get("engine"), source="main variant")
+                scaling.append(row)
+                continue
+            Ts = scaling_T(B, m, T)
+            elapsed = time.perf_counter() - t_start
+            fps = (variants["neuroadapt_b1024"].get("run_steps_per_s") or 1e4) * 50  # run-steps x features / s
+            est_run = 1.5 * B * m * (Ts / dt) / fps
+            if elapsed + compile_est + est_run > args.budget:
+                row.update(run_steps_per_s=None, note=f"skipped: would overrun the {args.budget:g} s budget "
+                                                      f"(about {compile_est:.0f} s to compile on a cold cache; "
+                                                      f"rerun to fill it from the cache)")
+                scaling.append(row)
+                say(f"    B = {B}, centres = {ng * ng}: skipped (budget)")
+                continue
+            loop, _ = build_case(ng)
+            tic = time.perf_counter()
+            r = _simulate(loop, Ts, dt, B, engine, args.dtype, device, 1)
+            row.update(run_steps_per_s=r["steps_per_s_member"] * B, sim_time_s=Ts, compile_s=r["compile_s"],
+                       compile_cache=r["compile_cache"], engine=r["engine"],
+                       run_steps_x_features_per_s=r["steps_per_s_member"] * B * m)
+            if r["compile_cache"] is None and r["engine"] == "compiled":
+                compile_est = max(compile_est, r["compile_s"])
+            elif r["engine"] == "compiled":
+                compile_est = min(compile_est, max(r["compile_s"], 5.0)) if compile_est else r["compile_s"]
+            scaling.append(row)
+            say(f"    B = {B}, centres = {ng * ng}: {_fmt(row['run_steps_per_s'])} run-steps/s "
+                f"({time.perf_counter() - tic:.1f} s)")
+
+    wall = time.perf_counter() - t_start
+    doc = {"variants": variants, "ratios": ratios, "targets": TARGETS, "scaling": scaling,
+           "machine": machine_info(threads, device),
+           "case": {"name": CASE["name"], "T": T, "dt": dt, "features": 50, "method": "rk4", "dtype": args.dtype,
+                    "engine": engine, "quick": quick, "reference_rms": float(ref)},
+           "bench_wall_s": wall}
+
+    # ------------------------------------------------------------- text
+    out = sys.stdout
+    lines = [f"{'variant':<24} {'batch':>6} {'run-steps/s':>12} {'rms error':>14} {'|Δrms|':>9} {'agrees':>6} "
+             f"{'compile s':>10}  engine"]
+    for name, v in variants.items():
+        lines.append(f"{name:<24} {v['batch']:>6} {_fmt(v['run_steps_per_s']):>12} "
+                     f"{(format(v['rms_error'], '.10f') if v['rms_error'] is not None else '-'):>14} "
+                     f"{(format(v.get('rms_deviation'), '.1e') if v.get('rms_deviation') is not None else '-'):>9} "
+                     f"{'yes' if v.get('agrees') else 'NO':>6} "
+                     f"{(format(v['compile_s'], '.1f') if 'compile_s' in v else '-'):>10}  "
+                     f"{v.get('engine', v.get('note', ''))}")
+    lines.append("")
+    for k, x in ratios.items():
+        tgt = TARGETS.get(k)
+        lines.append(f"  {k:<34} {('%.2fx' % x) if x else '-':>10}" + (f"   (target >= {tgt:g}x)" if tgt else ""))
+    if scaling:
+        lines.append("")
+        lines.append(f"{'batch':>6} {'centres':>8} {'sim s':>6} {'run-steps/s':>12} {'x features/s':>13} "
+                     f"{'compile s':>10}")
+        for row in scaling:
+            rs = row.get("run_steps_per_s")
+            lines.append(f"{row['batch']:>6} {row['centres']:>8} {row.get('sim_time_s', '-'):>6} {_fmt(rs):>12} "
+                         f"{_fmt(rs * row['features'] if rs else None):>13} "
+                         f"{(format(row['compile_s'], '.1f') if row.get('compile_s') is not None else '-'):>10}"
+                         f"  {row.get('note', row.get('source', row.get('compile_cache') or ''))}")
+    lines.append("")
+    lines.append(f"threads = {threads}, cpu = {doc['machine']['cpu']}, bench wall = {wall:.1f} s")
+    print("\n".join(lines), file=log if args.json else out, flush=True)
+    if args.json:
+        print(json.dumps(doc, default=_jsonable), file=out, flush=True)
+    return 0
+
+
+def _jsonable(o):
+    if isinstance(o, np.generic):
+        return o.item()
+    if isinstance(o, np.ndarray):
+        return o.tolist()
+    return str(o)
+
+
+if __name__ == "__main__":  # pragma: no cover
+    sys.exit(main())

@@ -1,0 +1,160 @@
+"""The stepping engines: compiled == eager, fallback, streaming, delay/ZOH, and the benchmark's schema.
+
+Compilation is slow (tens of seconds to minutes for the first build of a shape; the package is
+then cached on disk, see :func:`neuroadapt.sim.engine.compile_cache_info`), so every compiled
+test shares one small case — wing rock, 3 x 3 RBF + bias, B = 3 with per-member initial states,
+gains and delays, a control period of 2 dt and one member that crosses the divergence bound —
+compiled once per test session.
+"""
+import json
+import warnings
+
+import numpy as np
+import pytest
+import torch
+
+import neuroadapt as na
+from neuroadapt.sim import ClosedLoop, engine
+
+NO_COMPILER = engine.compile_available(torch.device("cpu"))
+needs_compiler = pytest.mark.skipif(NO_COMPILER is not None,
+                                    reason=f"compiled engine unavailable here: {NO_COMPILER}")
+
+X0 = [[1.0, 0.0], [-0.5, 0.3], [1.25, 1.0]]  # member 2 passes |x1| = 1.3 within ~0.05 s
+GAMMAS = [5.0, 10.0, 20.0]
+DELAYS = [0.0, 0.002, 0.005]
+RUN = dict(T=0.3, dt=1e-3, batch=3, control_period=0.002, delay=DELAYS, bound=1.3, record_every=7,
+           chunk_steps=50)
+
+
+def small_loop(controller_cls=None):
+    net = na.GaussianRBF.grid([-2, -2], [2, 2], 3, width=0.8)
+    law = na.AdaptiveLaw(GAMMAS, [na.Gradient(), na.SigmaModification(0.01)])
+    ctrl = (controller_cls or na.MRAC)(net, law)
+    return ClosedLoop(na.WingRock(x0=torch.tensor(X0, dtype=torch.float64)), ctrl,
+                      reference=na.SumOfSines([1.0, 0.5], [0.5, 1.3]),
+                      ref_model=na.ReferenceModel.second_order(1.0, 0.707))
+
+
+def assert_same_run(a, b, tol=1e-9):
+    assert sorted(a.final_state) == sorted(b.final_state)
+    for k in a.final_state:
+        np.testing.assert_allclose(a.final_state[k].numpy(), b.final_state[k].numpy(), rtol=tol, atol=tol,
+                                   err_msg=k)
+    np.testing.assert_array_equal(a.trajectory.t, b.trajectory.t)
+    assert sorted(a.trajectory.signals) == sorted(b.trajectory.signals)
+    for k in a.trajectory.signals:
+        np.testing.assert_allclose(a.trajectory[k], b.trajectory[k], rtol=tol, atol=tol, err_msg=k)
+    for k in a.accum:
+        np.testing.assert_allclose(a.accum[k], b.accum[k], rtol=tol, atol=tol, err_msg=k)
+    assert a.diverged.tolist() == b.diverged.tolist()
+    np.testing.assert_array_equal(a.diverged_time, b.diverged_time)
+    assert a.diverged_reason == b.diverged_reason
+
+
+@pytest.fixture(scope="module")
+def eager_run():
+    return small_loop().simulate(**RUN, compile=False)
+
+
+@pytest.fixture(scope="module")
+def compiled_run():
+    if NO_COMPILER is not None:
+        pytest.skip(f"compiled engine unavailable here: {NO_COMPILER}")
+    res = small_loop().simulate(**RUN, compile=True)
+    assert res.info["engine"] == "compiled", res.info.get("fallback")
+    return res
+
+
+def test_eager_case_exercises_delay_zoh_and_divergence(eager_run):
+    assert eager_run.info["engine"] == "eager"
+    assert eager_run.diverged.tolist() == [False, False, True]
+    assert eager_run.diverged_reason[2] == "plant state exceeded bound"
+    assert eager_run.trajectory.meta["delay_steps"] == [0, 2, 5]
+
+
+@needs_compiler
+def test_compiled_matches_eager_with_delay_zoh_and_divergence(compiled_run, eager_run):
+    assert compiled_run.info["compile_s"] > 0
+    assert compiled_run.info["steps_per_s"] > 0
+    assert_same_run(compiled_run, eager_run)
+
+
+@needs_compiler
+def test_compiled_is_reused_in_process_and_streams_to_npz(compiled_run, tmp_path):
+    path = tmp_path / "run.npz"
+    res = small_loop().simulate(**RUN, compile=True, stream_to=str(path), stream_chunk=4)
+    assert res.info["engine"] == "compiled"
+    assert res.info["compile_cache"] == "memory"  # same graph and shapes: no recompilation
+    assert path.exists()
+    loaded = na.Trajectory.open(str(path)) if hasattr(na, "Trajectory") else res.trajectory
+    for traj in (res.trajectory, loaded):
+        np.testing.assert_array_equal(traj.t, compiled_run.trajectory.t)
+        for k in compiled_run.trajectory.signals:
+            np.testing.assert_array_equal(traj[k], compiled_run.trajectory[k], err_msg=k)
+
+
+def test_streaming_npz_equals_in_memory_eager(eager_run, tmp_path):
+    path = tmp_path / "eager.npz"
+    res = small_loop().simulate(**RUN, compile=False, stream_to=str(path), stream_chunk=3)
+    np.testing.assert_array_equal(res.trajectory.t, eager_run.trajectory.t)
+    for k in eager_run.trajectory.signals:
+        np.testing.assert_array_equal(res.trajectory[k], eager_run.trajectory[k], err_msg=k)
+
+
+class BranchyMRAC(na.MRAC):
+    """An MRAC whose output takes a Python branch on a tensor value (cannot be traced)."""
+
+    def output(self, t, s, sig):
+        out = super().output(t, s, sig)
+        if bool((sig["x"][:, 0] > 10.0).any()):  # value-dependent control flow
+            out["u"] = out["u"] * 0.5
+        return out
+
+
+def test_value_dependent_branch_falls_back_to_eager_with_one_warning(monkeypatch, eager_run):
+    monkeypatch.setattr(engine, "_WARNED", set())
+    run = dict(RUN, T=0.05)
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        res = small_loop(BranchyMRAC).simulate(**run, compile=True)
+    runtime = [w for w in caught if issubclass(w.category, RuntimeWarning) and "neuroadapt" in str(w.message)]
+    assert len(runtime) == 1, [str(w.message) for w in caught]
+    assert "eager" in str(runtime[0].message)
+    assert res.info["engine"] == "eager"
+    assert res.info["fallback"]
+    ref = small_loop(BranchyMRAC).simulate(**run, compile=False)
+    assert_same_run(res, ref, tol=0.0)
+
+
+def test_packer_round_trip():
+    d = {"a": torch.arange(6, dtype=torch.float64).reshape(2, 3), "b": torch.tensor([True, False]),
+         "c": torch.ones(4, 1, dtype=torch.float64), "d": torch.tensor([3, -1])}
+    p = engine.Packer(d)
+    pools = p.pack(d)
+    assert len(pools) == 3  # float64, bool, int64
+    back = p.unpack(pools)
+    for k, v in d.items():
+        assert back[k].dtype == v.dtype and torch.equal(back[k], v)
+
+
+def test_bench_quick_json_schema_and_agreement(capsys):
+    from neuroadapt.cli import main
+
+    rc = main(["bench", "--quick", "--json"])
+    assert rc == 0
+    last = capsys.readouterr().out.strip().splitlines()[-1]
+    doc = json.loads(last)
+    assert set(doc) >= {"variants", "ratios", "machine"}
+    names = {"neuroadapt_b1", "neuroadapt_b1024", "numpy_loop_b1", "numpy_vectorized_b1024",
+             "scipy_solve_ivp_b1", "python_control_b1"}
+    assert set(doc["variants"]) >= names
+    for name, v in doc["variants"].items():
+        if v.get("note", "").startswith("not run") and name == "python_control_b1":
+            continue  # python-control not installed
+        assert {"run_steps_per_s", "rms_error", "batch"} <= set(v), name
+        assert v["agrees"], (name, v)
+        assert v["run_steps_per_s"] > 0
+    assert doc["machine"]["torch_threads"] >= 1
+    for k in ("b1024_vs_numpy_vectorized", "b1024_vs_solve_ivp", "b1_vs_solve_ivp"):
+        assert k in doc["ratios"]
