@@ -1,5 +1,7 @@
 # Wing rock, RBF MRAC + sigma-modification (as wingrock_sigma.yaml) on the estimate of Khalil's high-gain
 # observer: only x1 is used (output index 0), epsilon = 0.01; the estimate of x2 converges as epsilon -> 0.
+# The estimates are saturated at |xhat_i| <= 3 (beyond the operating range), which cuts the peaking of
+# the x2 estimate (of order 1/epsilon from xhat(0) = 0) before it reaches the control (Khalil's remedy).
 name: wingrock_high_gain
 description: wing rock, RBF MRAC with sigma-modification on a high-gain observer's estimate from x1
 plant:
@@ -24,6 +26,7 @@ observer:
   type: high_gain
   epsilon: 0.01
   output: 0
+  saturation: 3.0
 reference:
   type: sum_of_sines
   amplitudes: [1.0, 0.5]
