@@ -85,12 +85,17 @@ def quick_settings() -> Settings:
         e1_members=_e1_table_members((1e2, 1e4), extra=(e1.ocm(1e6, 0.1),) + tuple(e1.mrac(G) for G in grid)),
         e1_dt_sweep=(2e-3, 5e-4), e1_dt_T=3.0, e1_dt_gammas=grid,
         ess_dt=5e-3, ess_T=8.0, ess_nus=(0.05, 0.1, 0.2, 0.5), ess_gammas=(1e4,),
+        # one round of 48 probes on the bracket [0.4 c, 2.5 c] (c = max(τ*, lin)): the cost of a run hardly grows with
+        # the batch, so one wide round (resolution 2-12 ms, one step at dt = 2e-3 for ν = 0.033) costs half of two
         tdm_coarse=dict(dt=2e-3, T=10.0, configs=tuple(e1.ocm(1e4, nu) for nu in (0.033, 0.05, 0.1, 0.33, 0.5)),
-                        tau_max=0.6, first_probes=9, probes=7, rounds=2),
+                        tau_max=0.6, first_probes=48, probes=7, rounds=1),
         tdm_fine=None,
+        # at dt = 1e-3 MRAC's sampled-data HF appears between Γ = 2e4 (yaw 6 % of u above 20 rad/s) and 3e4 (yaw
+        # 99.6 %): 3e4 is the quick mode's HF gain for claims 1 and 7 (full mode, dt = 5e-4: 2e4, 5e4, 1e5)
         e2_dt=1e-3, e2_scenario=e2.Scenario(T=5.0, t0=0.5, width=2.0),
-        e2_cases=_e2_cases((2e4,)),
+        e2_cases=_e2_cases((3e4,)),
         e2_tdm=None,
+        lin_gammas=tuple(np.logspace(-1, 8, 37)),  # quarter-decade grid (full mode: tenth-decade)
     )
 
 
