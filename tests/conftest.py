@@ -1,10 +1,10 @@
 """Suite-wide settings.
 
-Runs with ``compile="auto"`` use the eager engine in the suite (``NEUROADAPT_COMPILE=0`` unless the
-caller sets it): a cold compilation of a new step costs minutes on a 2-core machine, more than the
-short runs of the suite gain from it.  ``tests/test_engine.py`` compiles explicitly
-(``compile=True``) and checks the compiled engine against the eager one.
+Runs with ``compile="auto"`` use the eager engine in the suite (``NEUROADAPT_COMPILE_MIN_S`` is set
+out of reach unless the caller sets it): a cold compilation of a new step costs minutes on a 2-core
+machine, more than the short runs of the suite gain from it.  ``tests/test_engine.py`` compiles
+explicitly (``compile=True``) and checks the compiled engine against the eager one.
 """
 import os
 
-os.environ.setdefault("NEUROADAPT_COMPILE", "0")
+os.environ.setdefault("NEUROADAPT_COMPILE_MIN_S", "1e12")
