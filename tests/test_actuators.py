@@ -258,13 +258,14 @@ def test_backlash_is_the_play_operator_in_the_loop():
 
 
 def test_saturation_clamps_to_its_limits():
+    # per-member limits (B,) act on the rows (members) of v
     sat = Saturation(u_max=torch.tensor([0.5, 2.0]), u_min=torch.tensor([-1.0, -0.1]))
-    v = torch.linspace(-3, 3, 601, dtype=torch.float64).reshape(-1, 1).expand(-1, 2)
+    v = torch.linspace(-3, 3, 601, dtype=torch.float64).reshape(1, -1).expand(2, -1)
     u = sat.apply(v).numpy()
-    np.testing.assert_allclose(u[:, 0], np.clip(v[:, 0].numpy(), -1.0, 0.5))
-    np.testing.assert_allclose(u[:, 1], np.clip(v[:, 1].numpy(), -0.1, 2.0))
-    sym = Saturation(1.5).apply(v[:, :1]).numpy().ravel()
-    np.testing.assert_allclose(sym, np.clip(v[:, 0].numpy(), -1.5, 1.5))
+    np.testing.assert_allclose(u[0], np.clip(v[0].numpy(), -1.0, 0.5))
+    np.testing.assert_allclose(u[1], np.clip(v[1].numpy(), -0.1, 2.0))
+    sym = Saturation(1.5).apply(v[:1].reshape(-1, 1)).numpy().ravel()
+    np.testing.assert_allclose(sym, np.clip(v[0].numpy(), -1.5, 1.5))
     with pytest.raises(ConfigError, match="u_min"):
         Saturation(u_max=1.0, u_min=2.0)
 

@@ -2,7 +2,6 @@
 MRAC behind a dead zone, and the tao2001 quick reproduction (exit code 0, JSON contract)."""
 import io
 import json
-import math
 import os
 import time
 
@@ -65,6 +64,60 @@ def test_first_virtual_control_and_its_partials_are_the_closed_forms():
         gx, gth = torch.func.grad(lambda a, b: ctrl._alpha(1, a, b, Xd, t)[0].sum(), argnums=(0, 1))(x, th)
     assert torch.allclose(gx[:, 0], -2.0 - 2 * th[:, 0] * x[:, 0])  # ∂α1/∂x1 = −c1 − θᵀφ1′
     assert torch.allclose(gth, -torch.stack([x[:, 0] ** 2, torch.zeros_like(t)], 1))  # ∂α1/∂θ_s = −φ1ᵀ
+
+
+@pytest.mark.parametrize("per_member", [False, True])
+def test_closed_form_partials_equal_the_torch_func_recursion(per_member):
+    """partials="closed_form" (used by the long runs) is the same law as the torch.func recursion (§2.6)."""
+    from neuroadapt.controllers.backstepping import BacksteppingARC
+    B = 200
+    g = torch.Generator().manual_seed(7 + per_member)
+    kw = {}
+    if per_member:  # per-member gains c and a full (non-diagonal) Γ_s
+        A = torch.randn(B, 2, 2, generator=g, dtype=torch.float64)
+        kw = {"Gamma_s": A @ A.transpose(1, 2) + 0.1 * torch.eye(2, dtype=torch.float64),
+              "c": 0.5 + 3 * torch.rand(B, 3, generator=g, dtype=torch.float64)}
+    loop = tao2001.build_loop(["adaptive"] * B, monitor=False, partials="closed_form", **kw)
+    ctrl = loop.controller
+    x = -2 + 4 * torch.rand(B, 3, generator=g, dtype=torch.float64)
+    th = -3 + 6 * torch.rand(B, 2, generator=g, dtype=torch.float64)  # beyond M_s too: f_s and ∂f_s/∂θ_s act
+    Xd = torch.randn(B, 4, generator=g, dtype=torch.float64)
+    t = torch.rand(B, generator=g, dtype=torch.float64)
+    with torch.no_grad():
+        u0, a0 = BacksteppingARC.evaluate(ctrl, t, x, th, Xd)  # nested torch.func.grad
+        u1, a1 = ctrl.evaluate(t, x, th, Xd)
+
+    def rel(p, q):
+        return float(((p - q).abs() / (1 + p.abs())).max())
+
+    assert rel(u0, u1) < 1e-12
+    for key in ("z", "tau", "dalpha_dx", "dalpha_dtheta", "dalpha_dxd", "pvec"):
+        assert rel(a0[key], a1[key]) < 1e-12, key
+    assert (f_s(th, 2.0, 1.0, 1.0) > 0).any()
+    with torch.no_grad():  # and the controller state's rate
+        assert rel(ctrl.theta_rate(th, a0["tau"]), ctrl.theta_rate(th, a1["tau"])) < 1e-12
+
+
+def test_closed_form_and_autodiff_loops_give_the_same_trajectory():
+    res = {}
+    for mode in ("autodiff", "closed_form"):
+        loop = tao2001.build_loop(list(tao2001.CONFIGS), partials=mode)
+        res[mode] = tao2001.simulate(loop, 0.1, 1e-3, 4, record_every=1).trajectory
+    for key in ("plant.x", "act0.theta", "ctrl.theta_hat", "u", "v", "act2.I"):
+        assert np.abs(res["autodiff"][key] - res["closed_form"][key]).max() < 1e-12, key
+
+
+def test_closed_form_partials_need_the_tao_example_plant():
+    from neuroadapt.errors import BuildError, ConfigError
+    from neuroadapt.plants import SemiStrictFeedbackPlant
+    from neuroadapt.sim import ClosedLoop
+    from neuroadapt.controllers.backstepping import SineWithDerivatives
+    with pytest.raises(ConfigError):
+        TaoBackstepping(c=[2.0, 2.0, 2.0], Gamma_s=0.2, partials="symbolic")
+    plant = SemiStrictFeedbackPlant(3, 2, [0.5, -1.0], lambda t, x: torch.zeros(x.shape[0], 3, 2, dtype=x.dtype))
+    ctrl = TaoBackstepping(c=[2.0, 2.0, 2.0], Gamma_s=0.2, partials="closed_form")
+    with pytest.raises(BuildError, match="TaoExample"):
+        ClosedLoop(plant, ctrl, reference=SineWithDerivatives(1.0, 1.0, order=3))
 
 
 def test_controller_publishes_z3_beta0_and_declares_it():
@@ -131,3 +184,23 @@ def test_quick_reproduction_exits_zero_with_the_json_contract(quick):
     assert all(status[k] == "FULL ONLY" for k in ("C6", "C7", "C8", "C9", "C10"))
     assert os.path.exists(os.path.join(out, "results", "tao2001_quick.json"))
     assert cpu < 90, f"quick mode took {cpu:.1f} CPU s"
+
+
+def test_claims_from_missing_results_are_not_reproduced(tmp_path, monkeypatch):
+    idn = tao2001.identities(50, seed=1)
+    monkeypatch.setattr(tao2001, "identities", lambda n=2000, seed=0: idn)
+    claims = tao2001.claims_from_results(str(tmp_path))
+    assert [c.id for c in claims] == SHEET_IDS
+    assert claims[0].status == "PASS"
+    assert all(c.status == "NOT REPRODUCED" for c in claims[1:])
+
+
+def test_full_mode_step_and_workers_come_from_the_environment(monkeypatch):
+    monkeypatch.setenv(tao2001.DT_ENV, "0.002")
+    monkeypatch.setenv(tao2001.JOBS_ENV, "2")
+    assert tao2001.full_dt() == 0.002 and tao2001._record_every(0.002) == 5 and tao2001.full_jobs() == 2
+    monkeypatch.setenv(tao2001.DT_ENV, "1")
+    with pytest.raises(ValueError):
+        tao2001.full_dt()
+    monkeypatch.delenv(tao2001.DT_ENV)
+    assert tao2001.full_dt() == tao2001.DEFAULTS["dt"] and tao2001._record_every(1e-3) == 10

@@ -62,7 +62,6 @@ shows how often that happened.
 """
 from __future__ import annotations
 
-from typing import Optional, Sequence
 
 import torch
 

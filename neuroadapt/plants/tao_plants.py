@@ -63,6 +63,18 @@ class TaoExample(SemiStrictFeedbackPlant):
         """Input gain ``β_0 = 1 + 0.5 cos x_1`` (B,)."""
         return 1.0 + 0.5 * torch.cos(x[:, 0])
 
+    def f(self, t, x, u):
+        """(10.130) for this example written out (the generic ``SemiStrictFeedbackPlant.f``, same values)."""
+        B = x.shape[0]
+        th = self.theta.to(x).expand(B, 2)
+        x1, x2, x3 = x[:, 0], x[:, 1], x[:, 2]
+        tb = th[:, 1]
+        d3 = self._beta0_fn(t, x) * u.reshape(B) + (tb * x3 + (-x1 + x2 * torch.cos(x1)))
+        out = torch.stack([x2 + th[:, 0] * (x1 * x1), x3 + tb * torch.sin(x2), d3], dim=1)
+        if self._Delta is not None:
+            out = out + self._Delta(t, x)
+        return out
+
     def beta0(self, x: Tensor) -> Tensor:
         """``β_0(x)`` (B,)."""
         return self._beta0_fn(None, x)

@@ -20,9 +20,16 @@ Quick mode: C1 (algebraic, 2000 random states), C2, C3 and a shortened C5 on a
 alone at ``dt_c4_quick`` (with the exact inverse ``u = u_d`` and the closed loop is smooth, so
 the larger step is accurate; the full mode checks it against ``dt = 1 ms``).  The rest are
 FULL ONLY.
+
+Full mode runs its four experiments (main, stress, sweep, wing rock) in worker processes
+(``$NEUROADAPT_TAO2001_JOBS``, default ``min(3, CPUs)``); each writes
+``results/tao2001_full_<experiment>.json`` when it finishes, and :func:`claims_from_results`
+judges the claims from those files.  The simulations use ``TaoBackstepping(partials="closed_form")``
+(the same law as the ``torch.func`` recursion, checked in the tests; C1 uses the recursion).
 """
 from __future__ import annotations
 
+import contextlib
 import inspect
 import json
 import math
@@ -64,7 +71,16 @@ DEFAULTS = {
     "T_quick": 3.0,
     "dt_c4_quick": 0.04,
     "windows": [(0.0, 10.0), (10.0, 20.0), (20.0, 40.0), (40.0, 60.0)],
+    # simulations use the closed-form partials of TaoBackstepping (the same law; C1 and the tests use and
+    # check the torch.func recursion)
+    "partials": "closed_form",
 }
+
+#: environment variable: number of worker processes of the full mode (default min(3, CPUs))
+JOBS_ENV = "NEUROADAPT_TAO2001_JOBS"
+#: environment variable: RK4 step of the full mode's main and stress runs (default ``DEFAULTS["dt"]`` = 1 ms,
+#: the sheet's); the records stay every 10 ms
+DT_ENV = "NEUROADAPT_TAO2001_DT"
 
 CONFIGS = ("adaptive", "none", "fixed", "ideal")
 BOUNDED_X = 1e3  # |x| above this (or a divergence flag) counts as unbounded
@@ -130,10 +146,12 @@ def member_specs(configs, Gammas=None):
             torch.tensor(en, dtype=torch.bool))
 
 
-def build_loop(configs, Gammas=None, Gamma_s=None, c=None, x0=None, monitor: bool = True) -> ClosedLoop:
+def build_loop(configs, Gammas=None, Gamma_s=None, c=None, x0=None, monitor: bool = True,
+               partials: Optional[str] = None) -> ClosedLoop:
     """The closed loop of sheet §3 with one member per entry of ``configs`` (see :data:`CONFIGS`).
 
-    ``Gamma_s`` scalar or (B, 2, 2); ``c`` (3,) or (B, 3); ``x0`` (3,) or (B, 3).
+    ``Gamma_s`` scalar or (B, 2, 2); ``c`` (3,) or (B, 3); ``x0`` (3,) or (B, 3); ``partials`` of the
+    controller (``"autodiff"`` or ``"closed_form"``; default ``DEFAULTS["partials"]``).
     """
     dz = DEFAULTS["dead_zone"]
     th0, G, en = member_specs(configs, Gammas)
@@ -141,7 +159,8 @@ def build_loop(configs, Gammas=None, Gamma_s=None, c=None, x0=None, monitor: boo
     ctrl = TaoBackstepping(c=DEFAULTS["c"] if c is None else c,
                            Gamma_s=DEFAULTS["Gamma_s"] if Gamma_s is None else Gamma_s,
                            M_s=DEFAULTS["M_s"], f0=DEFAULTS["f0"], sigma0=DEFAULTS["sigma0"],
-                           theta0=DEFAULTS["theta_s0"])
+                           theta0=DEFAULTS["theta_s0"],
+                           partials=DEFAULTS["partials"] if partials is None else partials)
     inv = AdaptiveDeadZoneInverse(DEFAULTS["theta_a"], DEFAULTS["theta_b"], th0, Gamma=G, enabled=en)
     acts = [inv, DeadZone(m_r=dz["m_r"], m_l=dz["m_l"], b_r=dz["b_r"], b_l=dz["b_l"])]
     if monitor:
@@ -150,11 +169,17 @@ def build_loop(configs, Gammas=None, Gamma_s=None, c=None, x0=None, monitor: boo
 
 
 def simulate(loop: ClosedLoop, T: float, dt: float, B: int, record_every: int = 10, progress: bool = False):
-    """RK4 run on the eager engine (the torch.func partials are not traced)."""
+    """RK4 run on the eager engine (the torch.func partials are not traced).
+
+    With the closed-form partials nothing in the loop needs autograd, so the run is under
+    ``torch.inference_mode`` (same values, less per-operation overhead).
+    """
     kw = {}
     if "compile" in inspect.signature(loop.simulate).parameters:
         kw["compile"] = False
-    return loop.simulate(T, dt, batch=B, method="rk4", record_every=record_every, progress=progress, **kw)
+    no_autograd = getattr(loop.controller, "partials", None) == "closed_form"
+    with torch.inference_mode() if no_autograd else contextlib.nullcontext():
+        return loop.simulate(T, dt, batch=B, method="rk4", record_every=record_every, progress=progress, **kw)
 
 
 # ------------------------------------------------------------------------------ C1
@@ -173,7 +198,7 @@ def identities(n: int = 2000, seed: int = 0) -> dict:
     B = n
     dz = DEFAULTS["dead_zone"]
     ts_ = torch.tensor(theta_star(), dtype=torch.float64)
-    loop = build_loop(["adaptive"], monitor=False)
+    loop = build_loop(["adaptive"], monitor=False, partials="autodiff")  # the torch.func recursion (§2.6)
     ctrl, plant, inv = loop.controller, loop.plant, loop.actuators[0]
     dzb = loop.actuators[1]
     U = lambda lo, hi, *s: lo + (hi - lo) * torch.rand(*s, generator=g, dtype=torch.float64)  # noqa: E731
@@ -232,10 +257,24 @@ def identities(n: int = 2000, seed: int = 0) -> dict:
                  + s.reshape(-1) * d_n.reshape(-1))
         V_res = (Vdot - V_rhs).abs() / (1 + Vdot.abs())
         V_sign = float((V_rhs - s.reshape(-1) * d_n.reshape(-1)).max())
+        # the error model and the d_n bound again on small commands (|u_d| < 1), where v often lands
+        # between a true and an estimated break point, so d_n ≠ 0 is exercised
+        n2 = 10 * n
+        th2 = a + (b - a) * torch.rand(n2, 4, generator=g, dtype=torch.float64)
+        ud2 = U(-1.0, 1.0, n2, 1)
+        v2, om2, cr2, cl2 = dead_zone_inverse(ud2, th2)
+        u2 = dzb.apply(v2)
+        dn2 = inverse_error(v2, ud2, cr2, cl2, dz["m_r"], dz["m_l"], dz["b_r"], dz["b_l"])
+        em2 = (u2 - ud2 - ((th2 - ts_) * om2).sum(1, keepdim=True) - dn2).abs() / (1 + (u2 - ud2).abs())
+        bd2 = inverse_error_bound(th2, dz["m_r"], dz["m_l"], dz["b_r"], dz["b_l"])
+        viol += int((dn2.reshape(-1).abs() > bd2 * (1 + 1e-12) + 1e-15).sum())
+        em_res = torch.cat([em_res.reshape(-1), em2.reshape(-1)])
+        ratio = torch.cat([ratio, dn2.reshape(-1).abs() / bd2.clamp_min(1e-300)])
+        dn_nz = int((d_n.abs() > 0).sum()) + int((dn2.abs() > 0).sum())
     return {"n": n, "z3": float(z3_res.max()), "error_model": float(em_res.max()), "dn_ratio": float(ratio.max()),
             "dn_violations": viol, "V": float(V_res.max()), "Vdot_minus_z3b0dn_max": V_sign,
             "proj_active_points": int(act.any(1).sum()), "fs_active_points": int((fs > 0).sum()),
-            "dn_nonzero_points": int((d_n.abs() > 0).sum())}
+            "dn_nonzero_points": dn_nz, "error_model_points": n + n2}
 
 
 # ------------------------------------------------------------------------------ measures
@@ -305,11 +344,12 @@ def run_main(T: float, dt: float, configs=None, Gammas=None, record_every: int =
     return res, configs, Gammas, time.perf_counter() - w0, time.process_time() - c0, loop
 
 
-def run_stress(progress: bool = False):
+def run_stress(progress: bool = False, dt: Optional[float] = None):
     st = DEFAULTS["stress"]
+    dt = DEFAULTS["dt"] if dt is None else dt
     loop = build_loop(list(CONFIGS), Gamma_s=st["Gamma_s"], x0=st["x0"])
     w0, c0 = time.perf_counter(), time.process_time()
-    res = simulate(loop, st["T"], DEFAULTS["dt"], 4, record_every=DEFAULTS["record_every"], progress=progress)
+    res = simulate(loop, st["T"], dt, 4, record_every=_record_every(dt), progress=progress)
     return res, time.perf_counter() - w0, time.process_time() - c0
 
 
@@ -354,7 +394,8 @@ def _c1_claim(idn: dict) -> Claim:
                        "|dn| <= max(m_r|b̂_r−b_r|, m_l|b̂_l−b_l|); V̇ = (10.147)",
                  "rel. residuals 2e-13, 4e-13; bound never exceeded (max ratio 0.71); pass: <= 1e-9",
                  f"ż3 {idn['z3']:.1e}, error model {idn['error_model']:.1e}, V̇ {idn['V']:.1e}; bound violated "
-                 f"{idn['dn_violations']}x (max ratio {idn['dn_ratio']:.2f}; dn ≠ 0 at {idn['dn_nonzero_points']} pts)",
+                 f"{idn['dn_violations']}x (max ratio {idn['dn_ratio']:.2f}; error model at "
+                 f"{idn['error_model_points']} pts, dn ≠ 0 at {idn['dn_nonzero_points']})",
                  verdict(ok))
 
 
@@ -463,32 +504,122 @@ def run(quick: bool = False, out_dir: Optional[str] = None, progress: bool = Fal
     return claims
 
 
-def _full_claims(results: dict, progress: bool, out_dir: Optional[str] = None) -> List[Claim]:
+def _job(name: str, progress: bool = False, out_dir: Optional[str] = None) -> dict:
+    """One full-mode experiment (``main``, ``stress``, ``sweep`` or ``wing_rock``) reduced to its measured numbers
+    (run in a worker process by :func:`_full_claims`)."""
+    torch.set_num_threads(1)
     D = DEFAULTS
-    claims: List[Claim] = []
-    _log(progress, f"main run: {CONFIGS} + Γ sweep, T = {D['T']} s, dt = {D['dt']} s")
-    res, configs, Gammas, w, c, loop = run_main(D["T"], D["dt"], record_every=D["record_every"], progress=progress)
-    main = evaluate_main(res, configs, Gammas, loop.actuators[0].post_corrections)
-    main.update({"wall_s": w, "cpu_s": c})
-    results["main"] = main
-    if out_dir:
-        figure(res, [f"{c} Γ={g}" if c == "adaptive" else c for c, g in zip(configs, Gammas)],
-               os.path.join(out_dir, "figures", "main.png"), "tao2001: proposed example, four configurations")
-    claims += main_claims(main)
-    _log(progress, "stress variant")
-    rs, ws, cs = run_stress(progress)
-    results["stress"] = evaluate_stress(rs)
-    results["stress"].update({"wall_s": ws, "cpu_s": cs})
+    dt = full_dt()
+    if name == "main":
+        _log(progress, f"main run: {CONFIGS} + Γ sweep, T = {D['T']} s, dt = {dt} s")
+        res, configs, Gammas, w, c, loop = run_main(D["T"], dt, record_every=_record_every(dt), progress=progress)
+        out = evaluate_main(res, configs, Gammas, loop.actuators[0].post_corrections)
+        out["dt"] = dt
+        if out_dir:
+            figure(res, [f"{c} Γ={g}" if c == "adaptive" else c for c, g in zip(configs, Gammas)],
+                   os.path.join(out_dir, "figures", "main.png"), "tao2001: proposed example, four configurations")
+    elif name == "stress":
+        _log(progress, "stress variant")
+        res, w, c = run_stress(progress, dt)
+        out = evaluate_stress(res)
+        out["dt"] = dt
+    elif name == "sweep":
+        _log(progress, "12-point sweep")
+        res, pts, cfgs, idx, w, c = run_sweep(progress)
+        out = evaluate_sweep(res, pts, cfgs, idx)
+    elif name == "wing_rock":
+        _log(progress, "wing rock MRAC behind the dead zone (not a sheet claim; REPORT.md)")
+        out = run_wing_rock()
+        out.pop("trajectory")
+        _write(out_dir, f"tao2001_full_{name}.json", out)
+        return out
+    else:
+        raise ValueError(f"unknown full-mode experiment {name!r}")
+    out.update({"wall_s": w, "cpu_s": c})
+    _log(progress, f"{name} done: wall {w:.0f} s, CPU {c:.0f} s")
+    _write(out_dir, f"tao2001_full_{name}.json", out)
+    return out
+
+
+def full_dt() -> float:
+    """RK4 step of the full mode's main and stress runs: ``$NEUROADAPT_TAO2001_DT`` or ``DEFAULTS["dt"]``."""
+    env = os.environ.get(DT_ENV)
+    if not env:
+        return DEFAULTS["dt"]
+    try:
+        dt = float(env)
+    except ValueError:
+        raise ValueError(f"{DT_ENV} must be a step in seconds, got {env!r}") from None
+    if not (0 < dt <= 0.01):
+        raise ValueError(f"{DT_ENV} must be in (0, 0.01] s, got {env!r}")
+    return dt
+
+
+def _record_every(dt: float) -> int:
+    """Steps between records so that records stay every ``record_every · DEFAULTS["dt"]`` (10 ms)."""
+    return max(1, int(round(DEFAULTS["record_every"] * DEFAULTS["dt"] / dt)))
+
+
+def full_jobs() -> int:
+    """Worker processes of the full mode: ``$NEUROADAPT_TAO2001_JOBS`` or ``min(3, CPUs)`` (1: in-process)."""
+    env = os.environ.get(JOBS_ENV)
+    if env:
+        try:
+            return max(1, int(env))
+        except ValueError:
+            raise ValueError(f"{JOBS_ENV} must be an integer, got {env!r}") from None
+    return max(1, min(3, os.cpu_count() or 1))
+
+
+def _full_claims(results: dict, progress: bool, out_dir: Optional[str] = None,
+                 jobs: Optional[int] = None) -> List[Claim]:
+    """The four full-mode experiments, in ``jobs`` worker processes (longest first; they are independent)."""
+    names = ["main", "stress", "sweep", "wing_rock"]
+    jobs = full_jobs() if jobs is None else max(1, int(jobs))
+    if jobs == 1:
+        got = {n: _job(n, progress, out_dir) for n in names}
+    else:
+        import multiprocessing as mp
+        from concurrent.futures import ProcessPoolExecutor
+        _log(progress, f"full mode: {names} in {jobs} worker processes")
+        with ProcessPoolExecutor(max_workers=jobs, mp_context=mp.get_context("spawn")) as ex:
+            futs = {n: ex.submit(_job, n, progress, out_dir) for n in names}
+            got = {n: f.result() for n, f in futs.items()}
+    results["jobs"] = jobs
+    results.update(got)
+    results["experiments_cpu_s"] = sum(got[n]["cpu_s"] for n in names)
+    claims = main_claims(results["main"])
     claims.append(stress_claim(results["stress"]))
-    _log(progress, "12-point sweep")
-    rw, pts, cfgs, idx, ww, cw = run_sweep(progress)
-    results["sweep"] = evaluate_sweep(rw, pts, cfgs, idx)
-    results["sweep"].update({"wall_s": ww, "cpu_s": cw})
     claims.append(sweep_claim(results["sweep"]))
-    _log(progress, "wing rock MRAC behind the dead zone (not a sheet claim; REPORT.md)")
-    wr = run_wing_rock()
-    wr.pop("trajectory")
-    results["wing_rock"] = wr
+    return claims
+
+
+def claims_from_results(out_dir: str) -> List[Claim]:
+    """C1–C10 from the per-experiment files ``out_dir/results/tao2001_full_{main,stress,sweep}.json`` that
+    each full-mode experiment writes when it finishes (so experiments run separately, e.g.
+    ``_job("main", out_dir=...)`` in its own process, can be judged together).  C1 is recomputed here.
+    A missing file leaves its claims NOT REPRODUCED."""
+    d = os.path.join(out_dir, "results")
+
+    def load(name):
+        path = os.path.join(d, f"tao2001_full_{name}.json")
+        if not os.path.exists(path):
+            return None
+        with open(path) as fh:
+            return json.load(fh)
+
+    claims = [_c1_claim(identities(2000))]
+    main = load("main")
+    if main is None:
+        for cid in ("C2", "C3", "C4", "C5", "C6", "C7", "C8"):
+            claims.append(Claim(cid, "main run", "-", "main run not finished", "NOT REPRODUCED"))
+    else:
+        claims += main_claims(main)
+    st, sw = load("stress"), load("sweep")
+    claims.append(stress_claim(st) if st is not None else
+                  Claim("C9", "stress variant", "-", "stress run not finished", "NOT REPRODUCED"))
+    claims.append(sweep_claim(sw) if sw is not None else
+                  Claim("C10", "12-point sweep", "-", "sweep not finished", "NOT REPRODUCED"))
     return claims
 
 
@@ -509,7 +640,7 @@ def main_claims(main: dict) -> List[Claim]:
     by = {m["config"]: m for m in M if m["config"] != "adaptive" or m["Gamma"] == D["Gamma"]}
     ad, no, fx, idl = by["adaptive"], by["none"], by["fixed"], by["ideal"]
     claims = [_c2_claim(ad, main["post_corrections"], D["T"]), _c3_claim(ad, D["T"]),
-              _c4_claim(idl["rms_windows"][-1], f"dt = {D['dt']:g} s, member of the main run"),
+              _c4_claim(idl["rms_windows"][-1], f"dt = {main.get('dt', D['dt']):g} s, member of the main run"),
               _c5_claim(ad, D["windows"], full=True)]
     rn, rf, ra = no["rms_windows"][-1], fx["rms_windows"][-1], ad["rms_windows"][-1]
     ok6 = 0.03 <= rn <= 0.12 and 0.03 <= rf <= 0.12 and ra / rn <= 0.1
@@ -531,7 +662,8 @@ def main_claims(main: dict) -> List[Claim]:
 
 
 def evaluate_stress(res) -> dict:
-    wins = [(0.0, 10.0), (10.0, 20.0), (20.0, 30.0)]
+    T = DEFAULTS["stress"]["T"]
+    wins = [(0.0, T / 3), (T / 3, 2 * T / 3), (2 * T / 3, T)]  # [0,10), [10,20), [20,30]
     out = {"members": []}
     for b, cfg in enumerate(CONFIGS):
         s = member_summary(res, b, wins, None, DEFAULTS["stress"]["Gamma_s"])
@@ -549,9 +681,10 @@ def stress_claim(st: dict) -> Claim:
             parts.append(f"{cfg} bounded (max|x| {m['max_abs_x']:.3g}, RMS z1 [20,30] {m['rms_windows'][-1]:.2e})")
         else:
             parts.append(f"{cfg} unbounded (diverged at t={_fmt(m['diverged_time'])} s)")
+    dt = f" (dt = {st['dt']:g} s)" if "dt" in st else ""
     return Claim("C9", "stress variant (Γs = I, x(0) = (0.5,0,0), 30 s): adaptive bounded; none/fixed may escape (INFO)",
                  "none/fixed diverge t≈0.95 s; adaptive bounded max|x| 3.1, RMS z1 [20,30] 5.9e-3; exact 5.5e-5",
-                 "; ".join(parts), "INFO")
+                 "; ".join(parts) + dt, "INFO")
 
 
 def evaluate_sweep(res, pts, configs, idx) -> dict:
