@@ -6,7 +6,8 @@ one :class:`~neuroadapt.repro.Claim` per claim of §7.3 (ids ``7.3-1`` … ``7.3
 * **E1** scalar benchmark (§7.1): MRAC, σ-, e-modification and OCM at several Γ, batched; steady
   error of OCM; sampled-data blow-up of MRAC over a grid of (Γ, dt); time-delay margins by batched
   bisection on the simulated input delay under two instability criteria (``div``: divergence,
-  ``osc``: onset of sustained oscillation) against the Γ → ∞ limit τ* and the frozen linearisation.
+  ``osc``: onset of sustained oscillation) against the Γ → ∞ limit τ* and the frozen linearisation
+  (full mode: claim 7.3-5 is judged on the runs at the sheet's step dt = 1e-4).
 * **E2** flight control (§4, §7.2): reference model + PI + dynamic inversion + neural-net
   augmentation (:class:`~neuroadapt.controllers.dynamic_inversion.DynamicInversionController`) on the
   damaged transport stand-in (:class:`~neuroadapt.plants.aircraft.TransportRateModel`), pitch doublet;
@@ -82,18 +83,25 @@ def claim1(R) -> Claim:
     g_hf = [r["Gamma"] for r in mr if r["HFfrac_u"] >= HF_LEVEL]
     checked = 0
     e1_parts = []
+    other_ok = True  # every check but the weight bound of the E1 OCM members
+    bound_only = []  # members clean and bounded in u_ad but with a transient max|θ| above 5θ* (REPORT.md, claim 7.3-1)
     for G in g_hf:
         oc = [r for r in t if r["law"] == "OCM" and 0.03 <= r["nu"] <= 0.1 and _isin(r["Gamma"], (G, 100 * G))]
         if not all(any(math.isclose(r["Gamma"], g) for r in oc) for g in (G, 100 * G)):
             continue
         checked += 1
         for r in oc:
-            good = r["HFfrac_u"] < HF_LEVEL and not r["diverged"] and r["theta_max"] <= THETA_WANDER
+            clean = r["HFfrac_u"] < HF_LEVEL and not r["diverged"]
+            good = clean and r["theta_max"] <= THETA_WANDER
             ok &= good
-            e1_parts.append(f"ν={r['nu']:g}@{r['Gamma']:.0e}: {100 * r['HFfrac_u']:.1f}%{'' if good else ' ✗'}")
+            other_ok &= clean
+            if clean and not good:
+                bound_only.append(r["label"])
+            e1_parts.append(f"ν={r['nu']:g}@{r['Gamma']:.0e}: {100 * r['HFfrac_u']:.1f}%"
+                            + ("" if good else f" ✗ (max|θ| {r['theta_max']:.3g} > 5θ* = {THETA_WANDER:g})"))
     mrs = ", ".join(f"{r['Gamma']:.0e}: {100 * r['HFfrac_u']:.0f}%" for r in mr)
     if checked == 0:
-        ok = False
+        ok = other_ok = False
         msgs.append(f"E1: no Γ with MRAC HF ≥10% and OCM at Γ and 100Γ (MRAC {mrs})")
     else:
         msgs.append(f"E1 (dt={R['e1_table']['dt']:g}) MRAC HF(u>20rad/s) {mrs}; OCM " + ", ".join(sorted(set(e1_parts))))
@@ -110,15 +118,23 @@ def claim1(R) -> Claim:
         for r in oc:
             good = max(r["HFfrac_u"]) < HF_LEVEL and not r["diverged"] and np.isfinite(r["theta_norm_max"])
             ok &= good
+            other_ok &= good
             parts.append(f"{r['Gamma']:.0e}: {100 * max(r['HFfrac_u']):.1f}%{'' if good else ' ✗'}")
     m2s = ", ".join(f"{r['Gamma']:.0e}: {100 * max(r['HFfrac_u']):.0f}%" for r in m2)
     if checked2 == 0:
-        ok = False
+        ok = other_ok = False
         msgs.append(f"E2: MRAC shows no HF ≥10% at any Γ tried ({m2s})")
     else:
         msgs.append(f"E2 (dt={R['e2']['dt']:g}) MRAC max-channel HF {m2s}; OCM ν=0.033 " + ", ".join(parts))
+    status = verdict(ok)
+    if not ok and bound_only and other_ok:
+        # every HF and divergence check holds; what fails is the weight bound max|θ| ≤ 5θ* alone, a transient of the
+        # continuous law at the zero crossing of x (θ ≈ e/(νx) as Γ → ∞, u_ad = θx bounded): REPORT.md, claim 7.3-1
+        status = "NOT REPRODUCED"
+        msgs.append("only the weight bound fails: transient max|θ| at the zero crossing of x grows with Γ while "
+                    "u_ad = θx stays bounded (REPORT.md)")
     return Claim("7.3-1", "OCM at the Γ where MRAC shows HF and at 100× that Γ: <10% HF, bounded weights",
-                 "seed: MRAC HF visible at Γ=1e4; OCM clean at Γ≈1e6 (ν=0.033)", "; ".join(msgs), verdict(ok))
+                 "seed: MRAC HF visible at Γ=1e4; OCM clean at Γ≈1e6 (ν=0.033)", "; ".join(msgs), status)
 
 
 def claim2(R, quick) -> Claim:
@@ -229,7 +245,11 @@ def claim4(R) -> Claim:
 
 def claim5(R, quick) -> Claim:
     out, ok = [], True
-    rows = R["e1_tdm"]["coarse"]["rows"]
+    # judged at the sheet's step dt = 1e-4 where that run exists (full mode); the dt = 5e-4 sweep is reported
+    sheet = R["e1_tdm"].get("sheet")
+    rows = (sheet or R["e1_tdm"]["coarse"])["rows"]
+    if sheet:
+        out.append(f"judged at dt={sheet['dt']:g}")
     for nu in (0.05, 0.1):
         r = _find(rows, law="OCM", Gamma=1e4, nu=nu)
         ts = r["tau_star"]
@@ -240,6 +260,12 @@ def claim5(R, quick) -> Claim:
         ok &= good
         out.append(f"ν={nu:g} Γ=1e4: div {1e3 * _mid(r['div']):.1f} ({100 * dd:+.0f}%), osc {1e3 * _mid(r['osc']):.1f} "
                    f"({100 * do:+.0f}%) vs τ*={1e3 * ts:.1f} ms; lin {1e3 * r['lin']:.1f} ms ({100 * dl:+.0f}% of osc)")
+    if sheet:
+        co = R["e1_tdm"]["coarse"]
+        out.append(f"(info, dt={co['dt']:g}: " + ", ".join(
+            f"ν={nu:g} div {100 * (_mid(r['div']) / r['tau_star'] - 1):+.1f}% osc {100 * (_mid(r['osc']) / r['tau_star'] - 1):+.1f}%"
+            for nu in (0.05, 0.1) for r in [_find(co["rows"], law="OCM", Gamma=1e4, nu=nu)]) + ")")
+        rows = co["rows"]
     others = [r for r in rows if r["law"] == "OCM" and r["Gamma"] == 1e4 and r["nu"] not in (0.05, 0.1)]
     if others:
         out.append("others (info): " + ", ".join(f"ν={r['nu']:g} div {100 * (_mid(r['div']) / r['tau_star'] - 1):+.0f}%"
@@ -481,7 +507,7 @@ def tables_markdown(R) -> str:
     parts.append(_md([[r["label"], f"{r['e_sim']:.5f}", f"{r['e_exact']:.5f}", f"{100 * r['rel_err']:.3f}",
                        f"{r['theta_sim']:.4f}", f"{r['theta_exact']:.4f}"] for r in es["rows"]],
                      ["member", "e sim", "e_ss exact", "rel. err %", "θ sim", "θ exact"]))
-    for key in ("coarse", "fine"):
+    for key in ("coarse", "fine", "sheet"):
         if key not in R["e1_tdm"]:
             continue
         d = R["e1_tdm"][key]

@@ -49,6 +49,8 @@ class Settings:
     # linear margins (claim 6)
     lin_gammas: Tuple[float, ...] = tuple(np.logspace(-1, 8, 91))
     lin_nus: Tuple[float, ...] = (0.0, 0.01, 0.033, 0.1, 0.33, 1.0)
+    # E1 delay margins at the sheet's step dt = 1e-4 for the configurations claim 7.3-5 judges (full mode)
+    tdm_sheet: Optional[dict] = None
 
 
 def _log(progress, msg):
@@ -117,6 +119,8 @@ def full_settings() -> Settings:
                         rounds=2),
         tdm_fine=dict(dt=2.5e-4, T=5.0, configs=(e1.mrac(1e3), e1.mrac(1e4)), tau_max=0.1, first_probes=24,
                       probes=12, rounds=2),
+        tdm_sheet=dict(dt=1e-4, T=10.0, configs=(e1.ocm(1e4, 0.05), e1.ocm(1e4, 0.1)), tau_max=0.6, first_probes=48,
+                       probes=9, rounds=2),
         e2_dt=5e-4, e2_scenario=e2.Scenario(T=20.0, t0=2.0, width=5.0),
         e2_cases=_e2_cases((2e4, 5e4, 1e5)),
         e2_tdm=dict(dt=5e-4, scenario=e2.Scenario(T=10.0, t0=1.0, width=2.0),
@@ -225,7 +229,7 @@ def _tdm_result_rows(r, configs, criteria_desc):
 def e1_delay_margins(S: Settings, progress=False) -> dict:
     """E1 time-delay margins, div and osc criteria, by batched bisection; plus τ* and the frozen linearisation."""
     out = {}
-    for key, cfg in (("coarse", S.tdm_coarse), ("fine", S.tdm_fine)):
+    for key, cfg in (("coarse", S.tdm_coarse), ("fine", S.tdm_fine), ("sheet", S.tdm_sheet)):
         if not cfg:
             continue
         configs = list(cfg["configs"])
