@@ -4,7 +4,14 @@ Runs with ``compile="auto"`` use the eager engine in the suite (``NEUROADAPT_COM
 out of reach unless the caller sets it): a cold compilation of a new step costs minutes on a 2-core
 machine, more than the short runs of the suite gain from it.  ``tests/test_engine.py`` compiles
 explicitly (``compile=True``) and checks the compiled engine against the eager one.
+
+With ``pytest -n 2`` (pytest-xdist) each worker uses one torch thread, so two workers do not
+oversubscribe two cores; the suite's tensors are small, where one thread is also the fastest.
 """
 import os
 
+import torch
+
 os.environ.setdefault("NEUROADAPT_COMPILE_MIN_S", "1e12")
+if os.environ.get("PYTEST_XDIST_WORKER"):
+    torch.set_num_threads(1)

@@ -205,14 +205,14 @@ def test_exact_update_is_stable_where_explicit_rk4_is_not():
         law = na.AdaptiveLaw(1e5, [na.Gradient(), na.OptimalControlModification(0.5, exact=exact)])
         loop = na.ClosedLoop(plant, na.MRAC(na.PlantRegressor(plant), law), reference=na.SquareWave(1.0, 10.0),
                              ref_model=na.ReferenceModel.first_order(-1.0, 1.0))
-        return loop.simulate(1.5, 1e-4, delay=0.0, bound=1e3, record_every=100)
+        return loop.simulate(1.1, 1e-4, delay=0.0, bound=1e3, record_every=100)
 
-    assert run(False).diverged[0]
+    assert run(False).diverged[0]  # at t = 0.926 s
     ok = run(True)
     assert not ok.diverged[0]
     # Γ → ∞ limit (nguyen_ocm.md §3.2): Θᵀφ = e/ν, so dx/dt = −x + 2 x_m + r for ν = 0.5, and from rest with
     # r = 1: e(t) = 2 (1 − e^{−t}) − 2 t e^{−t}
-    t = 1.5
+    t = 1.1
     assert abs(ok.trajectory["e"][-1, 0, 0] - (2 * (1 - np.exp(-t)) - 2 * t * np.exp(-t))) < 2e-3
 
 
