@@ -175,7 +175,10 @@ def execute(config, progress: Optional[bool] = None):
         Resolved config.
     result : SimResult
     metrics : dict
-        ``result.metrics(hf_cutoff=sim.hf_cutoff)``.
+        ``result.metrics(hf_cutoff=sim.hf_cutoff)`` and, for an adaptive controller, the adaptation-health
+        scalars of :func:`neuroadapt.analysis.health.health_metrics` (the series are in
+        ``result.info["health"]``; the features ``phi`` are recorded for them unless ``sim.health_window``
+        is null or the record would exceed :data:`HEALTH_MAX_ENTRIES`).
     """
     cfg = _cfg.resolve(config)
     loop, kw = _cfg.build(cfg)
