@@ -244,17 +244,11 @@ def write_outputs(tmp: Path, cfg: dict, result, metrics: dict, figures: bool = T
         for k, p in figures_for_run(cfg, result.trajectory, metrics, str(tmp), labels=labels).items():
             files[k] = os.path.basename(p)
         if result.info.get("health"):
-            from .viz import plot_health, save
+            from .viz import member_labels, plot_health, save
 
-            fig = plot_health(result.info["health"], labels=labels or _viz_labels(cfg), title=cfg.get("name", ""))
+            fig = plot_health(result.info["health"], labels=labels or member_labels(cfg), title=cfg.get("name", ""))
             files["health"] = os.path.basename(save(fig, str(tmp / "health.png")))
     return files
-
-
-def _viz_labels(cfg):
-    from .viz.figures import member_labels
-
-    return member_labels(cfg)
 
 
 def run_to_dir(config, out_dir, overwrite: bool = False, figures: bool = True, progress: Optional[bool] = None,

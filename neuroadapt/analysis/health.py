@@ -35,7 +35,7 @@ from typing import Dict, Optional
 import numpy as np
 import torch
 
-WEIGHT_NAMES = ("ctrl.Theta", "ctrl.W", "ctrl.V", "ctrl.V1", "ctrl.V2")
+from .metrics import WEIGHT_NAMES
 
 
 def _weight_norm(traj) -> Optional[np.ndarray]:
@@ -64,8 +64,8 @@ def _proj_margin(traj, projection, wn: Optional[np.ndarray]) -> Optional[np.ndar
         lo = projection.low.detach().cpu().numpy()
         hi = projection.high.detach().cpu().numpy()
         flat = th.reshape(th.shape[0], th.shape[1], -1)
-        lo = np.broadcast_to(lo, th.shape[2:]).reshape(-1) if lo.size > 1 else lo.reshape(-1)
-        hi = np.broadcast_to(hi, th.shape[2:]).reshape(-1) if hi.size > 1 else hi.reshape(-1)
+        lo = np.broadcast_to(lo, th.shape[2:]).reshape(-1)
+        hi = np.broadcast_to(hi, th.shape[2:]).reshape(-1)
         return np.minimum(flat - lo, hi - flat).min(-1)
     return None
 
@@ -156,7 +156,7 @@ def adaptation_health(result, controller, window: float = 1.0, theta_star=None) 
             th = traj["ctrl.Theta"]
             ts = np.asarray(theta_star.detach().cpu().numpy() if isinstance(theta_star, torch.Tensor) else theta_star,
                             dtype=float)
-            tt = th - (ts[None] if ts.ndim == th.ndim - 1 else ts[None])
+            tt = th - ts  # (m, p) or (B, m, p) broadcast over the samples
             G = law.Gamma.detach().cpu().numpy()
             kind = law.gamma_kind
             if kind == "scalar":

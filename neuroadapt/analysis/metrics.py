@@ -26,6 +26,10 @@ import numpy as np
 from ..errors import ConfigError
 
 
+#: Adapted weight states of a controller that the weight-norm metrics cover (Θ, or W and V of an MLP).
+WEIGHT_NAMES = ("ctrl.Theta", "ctrl.W", "ctrl.V", "ctrl.V1", "ctrl.V2")
+
+
 def hf_fraction(signal: np.ndarray, sample_period: float, cutoff: float = 10.0, t_start: float = 0.0) -> np.ndarray:
     """Fraction of the (mean-removed) variance of ``signal`` above ``cutoff`` rad/s.
 
@@ -93,8 +97,7 @@ def compute_metrics(result, hf_cutoff: float = 10.0, weight_name: Optional[str] 
                                                hf_t_start)
     if "u_ad" in traj and traj.t.size > 8:
         out["hf_fraction_uad"] = hf_fraction(traj["u_ad"], Ts, hf_cutoff, hf_t_start)
-    names = [weight_name] if weight_name else [k for k in ("ctrl.Theta", "ctrl.W", "ctrl.V", "ctrl.V1", "ctrl.V2")
-                                                 if k in result.final_state]
+    names = [weight_name] if weight_name else [k for k in WEIGHT_NAMES if k in result.final_state]
     names = [k for k in names if k in result.final_state]
     if names:
         # Frobenius norm over every adapted weight tensor of the controller (Θ, or W and V of an MLP)
