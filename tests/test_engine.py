@@ -158,3 +158,98 @@ def test_bench_quick_json_schema_and_agreement(capsys):
     assert doc["machine"]["torch_threads"] >= 1
     for k in ("b1024_vs_numpy_vectorized", "b1024_vs_solve_ivp", "b1_vs_solve_ivp"):
         assert k in doc["ratios"]
+
+
+# ---------------------------------------------------------------------------- member blocks
+BLOCK_X0 = [[1.0, 0.0], [-0.5, 0.3], [1.25, 1.0], [0.2, -0.4], [0.8, 0.1],
+            [-1.0, 0.5], [0.0, 0.0], [0.6, -0.2], [-0.3, -0.6], [1.1, 0.2]]  # member 2 diverges
+BLOCK_DELAYS = [0.0, 0.002, 0.005, 0.001, 0.0, 0.003, 0.004, 0.0, 0.002, 0.001]
+BLOCK_RUN = dict(T=0.3, dt=1e-3, batch=10, control_period=0.002, delay=BLOCK_DELAYS, bound=1.3, record_every=7,
+                 chunk_steps=50, state0={"plant.x": BLOCK_X0})
+
+
+def shared_gain_loop():
+    """The small case with gains shared by the members (batch-generic: it runs on member blocks)."""
+    net = na.GaussianRBF.grid([-2, -2], [2, 2], 3, width=0.8)
+    law = na.AdaptiveLaw(10.0, [na.Gradient(), na.SigmaModification(0.01)])
+    return ClosedLoop(na.WingRock(), na.MRAC(net, law), reference=na.SumOfSines([1.0, 0.5], [0.5, 1.3]),
+                      ref_model=na.ReferenceModel.second_order(1.0, 0.707))
+
+
+def test_plan_blocks():
+    assert engine.plan_blocks(1, 2) == 1
+    assert engine.plan_blocks(1024, 2) == 4          # 256 per block, a multiple of the threads
+    assert engine.plan_blocks(1024, 1) == 4
+    assert engine.plan_blocks(64, 2) == 2            # split only to occupy both threads
+    assert engine.plan_blocks(20, 2) == 1            # fewer than MIN_BLOCK per thread
+    assert engine.plan_blocks(10, 2, block_size=4) == 4   # ceil(10/4) = 3, rounded up to a multiple of 2
+    assert engine.plan_blocks(10, 1, block_size=4) == 3
+    assert engine.plan_blocks(1024, 2, block_size=0) == 1
+
+
+def test_block_split_join_round_trip_with_padding():
+    prog, carry = _program(shared_gain_loop(), batch=10)
+    r = engine.BlockedChunk(prog, carry, n_blocks=4, threads=1)
+    assert (r.b, r.pad) == (3, 2)
+    parts = r.split(carry)
+    assert len(parts) == 4 and all(p["y"].shape[0] == 3 for p in parts) and parts[0]["buf"].shape[1] == 3
+    back = r.join(parts)
+    for k, v in carry.items():
+        assert torch.equal(back[k], v), k
+    assert torch.equal(parts[3]["y"][1:], carry["y"][:1].expand(2, -1))  # padding = copies of member 0
+
+
+def test_per_member_parameters_run_as_one_kernel():
+    """A per-member gain is a (B,) tensor the step reads: no member blocks, the reason is recorded."""
+    net = na.GaussianRBF.grid([-2, -2], [2, 2], 3, width=0.8)
+    law = na.AdaptiveLaw(torch.linspace(5.0, 20.0, 40), [na.Gradient(), na.SigmaModification(0.01)])
+    loop = ClosedLoop(na.WingRock(), na.MRAC(net, law), reference=na.SumOfSines([1.0], [0.5]),
+                      ref_model=na.ReferenceModel.second_order(1.0, 0.707))
+    prog, carry = _program(loop, batch=40)
+    runner, layout = engine.compiled_runner(prog, carry, block_size=8)
+    assert isinstance(runner, engine.CompiledChunk)
+    assert layout["blocks"] == 1 and "per-member" in layout["blocking"], layout
+    prog, carry = _program(shared_gain_loop(), batch=40)
+    runner, layout = engine.compiled_runner(prog, carry, block_size=8)
+    assert isinstance(runner, engine.BlockedChunk) and layout["blocking"] is None
+    assert layout["blocks"] == engine.plan_blocks(40, torch.get_num_threads(), 8) >= 5
+
+
+def _program(loop, batch):
+    """The StepProgram and initial carry of a wing-rock run (what ClosedLoop._run builds), without running."""
+    captured = {}
+    orig = engine.compiled_runner
+
+    def grab(prog, carry, block_size=None):
+        captured["prog"], captured["carry"] = prog, {k: v.clone() for k, v in carry.items()}
+        raise _Stop()
+
+    class _Stop(Exception):
+        pass
+
+    engine_mod = __import__("neuroadapt.sim.loop", fromlist=["compiled_runner"])
+    engine_mod.compiled_runner = grab
+    try:
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            loop.simulate(T=0.01, dt=1e-3, batch=batch, delay=0.002, compile=True)
+    finally:
+        engine_mod.compiled_runner = orig
+    return captured["prog"], captured["carry"]
+
+
+@needs_compiler
+def test_member_blocks_on_two_threads_match_eager():
+    """Blocks of 3 (+ 2 padding members) on two threads through the C interface == the eager run:
+    per-member delays and initial states travel with the members, the diverged member is frozen."""
+    eager = shared_gain_loop().simulate(**BLOCK_RUN, compile=False)
+    assert eager.diverged.tolist() == [False, False, True] + [False] * 7
+    prev = torch.get_num_threads()
+    torch.set_num_threads(2)
+    try:
+        res = shared_gain_loop().simulate(**BLOCK_RUN, compile=True, block_size=3)
+    finally:
+        torch.set_num_threads(prev)
+    assert res.info["engine"] == "compiled", res.info.get("fallback")
+    assert (res.info["blocks"], res.info["block_size"], res.info["threads"]) == (4, 3, 2), res.info
+    assert_same_run(res, eager)

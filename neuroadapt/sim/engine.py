@@ -116,7 +116,8 @@ class StepProgram:
     (B,) bool, ``div_step`` (B,) long (step after which a member was frozen, −1 if never),
     ``div_reason`` (B,) long (:data:`REASONS`); ``acc/<name>`` (B,) metric accumulators and
     ``u_prev`` (B, p); ``rec/<signal>`` the signals captured at the chunk's first step, for
-    recording.
+    recording; ``d_steps`` (B,) the per-member delays in steps (delayed mode).  Every entry holds
+    its members along dim 0 except ``buf`` (dim 1), see :func:`member_dim`.
     """
 
     def __init__(self, loop, plan: RunPlan):
@@ -167,6 +168,7 @@ class StepProgram:
             c["u_hold"] = u0.clone()
             if P.L > 1:
                 c["buf"] = u0.unsqueeze(0).repeat(P.L, 1, 1)
+                c["d_steps"] = P.d_steps.clone()  # per-member delays travel with the members
         c["alive"] = torch.ones(B, dtype=torch.bool, device=dev)
         c["div_step"] = torch.full((B,), -1, dtype=torch.long, device=dev)
         c["div_reason"] = torch.zeros(B, dtype=torch.long, device=dev)
@@ -234,7 +236,7 @@ class StepProgram:
                 else:
                     buf = c["buf"]
                     buf[slot] = u_hold
-                u_now = buf[(k - P.d_steps) % P.L, self.ar]
+                u_now = buf[(k - c["d_steps"]) % P.L, self.ar]
                 out["buf"] = buf
             else:
                 u_now = u_hold
@@ -583,9 +585,9 @@ def _topo_sort(g: torch.fx.Graph) -> None:
 
 
 # ====================================================================== compiled runner
-_COMPILED: Dict[str, Callable] = {}
+_COMPILED: Dict[tuple, Callable] = {}
 #: Bump when the generated chunk's calling convention changes (part of the cache key).
-ENGINE_VERSION = "1"
+ENGINE_VERSION = "2"
 
 
 def _meta(v: Tensor) -> tuple:
@@ -678,9 +680,12 @@ class CompiledChunk:
     results).
     """
 
-    def __init__(self, program: StepProgram, carry0: Dict[str, Tensor]):
+    def __init__(self, program: StepProgram, carry0: Dict[str, Tensor], threads: Optional[int] = None,
+                 runners: int = 1, forbid_size: Optional[int] = None):
         from torch.fx.experimental.proxy_tensor import make_fx
 
+        self.threads = int(threads) if threads else torch.get_num_threads()
+        self.runners = max(1, int(runners))
         self.names = list(carry0)
         dev = program.plan.device
         self.packer = packer = Packer(carry0)
@@ -696,15 +701,18 @@ class CompiledChunk:
         with torch.no_grad():
             gm = make_fx(flat_step, tracing_mode="fake", decomposition_table=DECOMPOSITIONS,
                          _allow_non_fake_inputs=True)(k_ex, k_ex.clone(), *packer.pack(carry0))
+            if forbid_size is not None:
+                _check_no_member_constants(gm, forbid_size)
             gm, consts = lift_and_fold(gm)
             gm, self.consts = pool_constants(gm, 2 + n_pools, consts)
         self.trace_s = _time.perf_counter() - tic
         self.n_carry = n_pools
         pools0 = packer.pack(carry0)
+        self._like = [torch.empty(v.shape, dtype=v.dtype, device="meta") for v in pools0]
         import hashlib
 
         h = hashlib.sha256()
-        for part in (ENGINE_VERSION, torch.__version__, gm.code, str(dev), str(torch.get_num_threads()),
+        for part in (ENGINE_VERSION, torch.__version__, gm.code, str(dev), str(self.threads),
                      repr([_meta(v) for v in pools0]), repr([_meta(v) for v in self.consts])):
             h.update(part.encode())
             h.update(b"\0")
@@ -717,8 +725,9 @@ class CompiledChunk:
 
     def load_or_compile(self, carry: Dict[str, Tensor]) -> None:
         """Load the package from the in-process or on-disk cache, or export and compile it."""
-        if self.key in _COMPILED:
-            self.fn, self.cached = _COMPILED[self.key], "memory"
+        mkey = (self.key, self.runners)
+        if mkey in _COMPILED:
+            self.fn, self.cached = _COMPILED[mkey], "memory"
             return
         d = cache_dir()
         path = os.path.join(d, f"chunk-{self.key}.pt2")
@@ -732,13 +741,36 @@ class CompiledChunk:
                 warnings.simplefilter("ignore")
                 ep = torch.export.export(_Chunk(self.gm, self.n_carry), args, strict=False)
                 tmp = os.path.join(d, f".chunk-{self.key}-{os.getpid()}.pt2")
-                torch._inductor.aoti_compile_and_package(ep, package_path=tmp)
+                configs = {"cpp.threads": self.threads} if dev.type == "cpu" else {}
+                torch._inductor.aoti_compile_and_package(ep, package_path=tmp, inductor_configs=configs)
             os.replace(tmp, path)
         else:
             self.cached = "disk"
-        self.fn = torch._inductor.aoti_load_package(path)
-        _COMPILED[self.key] = self.fn
+        self.fn = None
+        if self.runners > 1 and carry["y"].device.type == "cpu":
+            self.fn = self._c_runner(path)
+        if self.fn is None:
+            self.fn = torch._inductor.aoti_load_package(path)
+        _COMPILED[mkey] = self.fn
         self.compile_s = _time.perf_counter() - tic
+
+    def _c_runner(self, path: str) -> Optional[Callable]:
+        """The package run through AOTInductor's C interface (concurrent calls from several threads;
+        the Python loader holds the GIL), or ``None`` (with one warning) where that is unavailable."""
+        from .aoti_c import ContainerRunner, UnsupportedPackage, extract_library
+
+        so = path[:-4] + ".so"
+        try:
+            if not os.path.exists(so):
+                extract_library(path, so)
+            runner = ContainerRunner(so, self.runners)
+        except (UnsupportedPackage, OSError) as exc:
+            warn_once("aoti-c:" + type(exc).__name__,
+                      f"neuroadapt: member blocks run one at a time ({exc}); the Python loader of "
+                      f"AOTInductor packages holds the GIL")
+            return None
+        like = self._like
+        return lambda *args: runner(args, like)
 
     def __call__(self, k0: int, k1: int, carry: Dict[str, Tensor]) -> Dict[str, Tensor]:
         if self.fn is None:
@@ -750,3 +782,187 @@ class CompiledChunk:
             out = self.fn(a, b, *self.packer.pack(carry), *self.consts)
         self.n_calls += 1
         return self.packer.unpack(out)
+
+
+# ====================================================================== member blocks (CPU)
+#: Members per compiled block on CPU (``ClosedLoop.simulate(block_size=...)``): small enough for a
+#: block's working set to stay in the core's L2 cache over a whole chunk, large enough that the
+#: driver's fixed cost per step (≈ 30 µs) is a small part of a block-step.  On the wing-rock
+#: benchmark, single-threaded, B = 128 / 256 / 512 / 1024 ran at 458 k / 520 k / 479 k / 393 k
+#: run-steps/s.
+DEFAULT_BLOCK = 256
+#: Fewest members per block when a batch is split only to occupy every thread.
+MIN_BLOCK = 16
+
+
+class NotBatchGeneric(RuntimeError):
+    """The traced step reads a tensor with one entry per member, so it cannot run on member blocks."""
+
+
+def member_dim(name: str) -> int:
+    """The dimension of carry entry ``name`` that indexes the members (``buf`` is ``(L, B, p)``)."""
+    return 1 if name == "buf" else 0
+
+
+def block_plan(plan: RunPlan, b: int) -> RunPlan:
+    """``plan`` for a block of ``b`` members (the per-member delays travel in the carry)."""
+    import dataclasses
+
+    shapes = {k: ((b,) + tuple(shape[1:]), dt) for k, (shape, dt) in plan.rec_shapes.items()}
+    return dataclasses.replace(plan, B=b, d_steps=plan.d_steps[:b], rec_shapes=shapes)
+
+
+def plan_blocks(B: int, threads: int, block_size: Optional[int] = None) -> int:
+    """Number of member blocks for a CPU run of ``B`` members on ``threads`` threads.
+
+    ``ceil(B / block_size)`` blocks (``block_size`` default :data:`DEFAULT_BLOCK`; ``0`` disables
+    blocking), at least one per thread when every block keeps :data:`MIN_BLOCK` members, and a
+    multiple of ``threads`` so that the threads get equal shares.
+    """
+    bs = DEFAULT_BLOCK if block_size is None else int(block_size)
+    if bs <= 0 or B < 2:
+        return 1
+    nb = -(-B // bs)
+    if threads > 1 and B >= MIN_BLOCK * threads:
+        nb = max(nb, threads)
+    if nb > 1 and threads > 1:
+        nb = -(-nb // threads) * threads
+    return max(1, min(nb, B))
+
+
+def _check_no_member_constants(gm: torch.fx.GraphModule, B: int) -> None:
+    """Raise :class:`NotBatchGeneric` when a tensor the traced step reads has a dimension of size ``B``.
+
+    Per-member parameters of blocks are ``(B, ...)`` tensors; a block trace would read the whole
+    batch's values, so such a step runs as one kernel over all members instead.  A shared tensor
+    that merely has a dimension of size ``B`` is refused as well (safe, only slower).
+    """
+    for n in gm.graph.nodes:
+        if n.op != "get_attr":
+            continue
+        v = operator.attrgetter(n.target)(gm)
+        if isinstance(v, torch.Tensor) and B in tuple(v.shape):
+            raise NotBatchGeneric(f"the step reads a tensor of shape {tuple(v.shape)} (a per-member "
+                                  f"parameter of the {B} members?)")
+
+
+class BlockedChunk:
+    """The members of a CPU run in blocks of ``b``: one single-threaded compiled chunk, the blocks
+    spread over a pool of threads.
+
+    Members never interact, so each block runs its whole chunk (the ``while_loop`` over steps) on one
+    thread with its state in that core's cache: no thread synchronisation inside a step, and no
+    per-step pass over the whole batch.  This is the member-major loop order: time loop inside the
+    parallel loop over member blocks.  A batch that does not divide into blocks is padded with
+    copies of member 0 whose results are dropped.  Built only when the step is batch-generic (no
+    per-member tensor constants, see :func:`_check_no_member_constants`).
+    """
+
+    def __init__(self, program: StepProgram, carry0: Dict[str, Tensor], n_blocks: int, threads: int):
+        P = program.plan
+        self.B = B = P.B
+        self.n_blocks = n_blocks
+        self.b = b = -(-B // n_blocks)
+        self.pad = n_blocks * b - B
+        self.threads = max(1, min(int(threads), n_blocks))
+        self.names = list(carry0)
+        prog_b = StepProgram(program.loop, block_plan(P, b))
+        self.inner = CompiledChunk(prog_b, self.split(carry0)[0], threads=1, runners=self.threads,
+                                   forbid_size=B)
+        self._pool = None
+
+    # the runner protocol of ClosedLoop._run
+    @property
+    def cached(self):
+        return self.inner.cached
+
+    @property
+    def trace_s(self) -> float:
+        return self.inner.trace_s
+
+    def split(self, carry: Dict[str, Tensor]) -> List[Dict[str, Tensor]]:
+        """The carry as ``n_blocks`` dicts of ``b`` members each (views; padded with member 0)."""
+        out: List[Dict[str, Tensor]] = [{} for _ in range(self.n_blocks)]
+        for name in self.names:
+            v, d = carry[name], member_dim(name)
+            if self.pad:
+                idx = torch.cat([torch.arange(self.B, device=v.device),
+                                 torch.zeros(self.pad, dtype=torch.long, device=v.device)])
+                v = v.index_select(d, idx)
+            for i in range(self.n_blocks):
+                out[i][name] = v.narrow(d, i * self.b, self.b)
+        return out
+
+    def join(self, parts: Sequence[Dict[str, Tensor]]) -> Dict[str, Tensor]:
+        out = {}
+        for name in self.names:
+            d = member_dim(name)
+            v = torch.cat([p[name] for p in parts], dim=d)
+            out[name] = v.narrow(d, 0, self.B) if self.pad else v
+        return out
+
+    def __call__(self, k0: int, k1: int, carry: Dict[str, Tensor]) -> Dict[str, Tensor]:
+        blocks = self.split(carry)
+        inner = self.inner
+        if inner.fn is None:
+            inner.load_or_compile(blocks[0])
+        if self.threads == 1:
+            return self.join([inner(k0, k1, blk) for blk in blocks])
+        if self._pool is None:
+            from concurrent.futures import ThreadPoolExecutor
+
+            self._pool = ThreadPoolExecutor(self.threads, thread_name_prefix="neuroadapt-block")
+
+        def work(ids):
+            return [(i, inner(k0, k1, blocks[i])) for i in ids]
+
+        futures = [self._pool.submit(work, list(range(j, self.n_blocks, self.threads)))
+                   for j in range(self.threads)]
+        done = dict(pair for f in futures for pair in f.result())
+        return self.join([done[i] for i in range(self.n_blocks)])
+
+    def close(self) -> None:
+        if self._pool is not None:
+            self._pool.shutdown(wait=True)
+            self._pool = None
+
+
+def compiled_runner(program: StepProgram, carry: Dict[str, Tensor], block_size: Optional[int] = None):
+    """The compiled runner of a run: ``(runner, layout)``.
+
+    On CPU, kernels are compiled single-threaded and the threads (``torch.get_num_threads()``) run
+    member blocks (:class:`BlockedChunk`, see :func:`plan_blocks`); a batch small enough for one
+    block runs on one thread.  When the step cannot run on blocks (per-member tensor constants) the
+    whole batch is one kernel parallelised inside by OpenMP over the threads.  On CUDA the whole
+    batch is one kernel launch per step.  ``layout`` describes the choice for ``SimResult.info``:
+    ``{"blocks", "block_size", "threads", "blocking"}`` (``blocking``: why there are no blocks).
+    """
+    P = program.plan
+    T = max(1, torch.get_num_threads())
+    if P.device.type != "cpu":
+        return CompiledChunk(program, carry), {"blocks": 1, "block_size": P.B, "threads": None,
+                                               "blocking": f"device {P.device.type}"}
+    nb = plan_blocks(P.B, T, block_size)
+    why = None
+    if nb > 1:
+        import logging
+
+        quiet = logging.getLogger("torch._subclasses.fake_tensor")
+        level = quiet.level
+        quiet.setLevel(logging.CRITICAL)  # a failed block trace is expected here, not an error to log
+        try:
+            r = BlockedChunk(program, carry, nb, T)
+            return r, {"blocks": nb, "block_size": r.b, "threads": r.threads, "blocking": None}
+        except NotBatchGeneric as exc:
+            why = str(exc)
+        except Exception as exc:  # e.g. a block broadcasting a per-member parameter against b members
+            msg = str(exc).strip().splitlines()[0][:200] if str(exc).strip() else ""
+            why = f"the step does not trace on a block of members (a per-member parameter?): " \
+                  f"{type(exc).__name__}: {msg}"
+        finally:
+            quiet.setLevel(level)
+    elif block_size is not None and int(block_size) <= 0:
+        why = "block_size = 0"
+    threads = T if (why is not None and P.B > 1) else 1
+    return CompiledChunk(program, carry, threads=threads), {"blocks": 1, "block_size": P.B, "threads": threads,
+                                                             "blocking": why}

@@ -47,7 +47,7 @@ import torch
 
 from ..errors import BuildError, ConfigError
 from .block import Block, Signals, StateDecl, batched
-from .engine import ACC_NAMES, REASONS, CompiledChunk, RunPlan, StepProgram, compile_available, warn_once
+from .engine import ACC_NAMES, REASONS, RunPlan, StepProgram, compile_available, compiled_runner, warn_once
 from .integrators import STEPPERS
 from .recorder import make_recorder
 from .trajectory import Trajectory
@@ -231,7 +231,7 @@ class ClosedLoop:
                  final_window: float = 0.2, dtype: torch.dtype = torch.float64, device="cpu",
                  progress: Optional[bool] = None, state0: Optional[Dict[str, Tensor]] = None, *,
                  compile="auto", stream_to: Optional[str] = None, stream_chunk: int = 256,
-                 chunk_steps: Optional[int] = None) -> SimResult:
+                 chunk_steps: Optional[int] = None, block_size: Optional[int] = None) -> SimResult:
         """Run the loop from t = 0 to ``T`` with step ``dt``.
 
         Parameters
@@ -279,13 +279,21 @@ class ClosedLoop:
         chunk_steps : int, optional
             Most steps one compiled call advances (default 20000); a call also ends at every
             record instant.
+        block_size : int, optional
+            Compiled engine on CPU: members per block (default 256, see
+            :func:`neuroadapt.sim.engine.plan_blocks`).  The batch runs as blocks of at most this many
+            members, each block's chunk on one thread with single-threaded kernels, the blocks spread
+            over ``torch.get_num_threads()`` threads.  ``0`` runs the whole batch as one kernel
+            parallelised inside by OpenMP (also what a step with per-member tensor parameters gets).
 
         Returns
         -------
         SimResult
             ``info`` holds ``steps_per_s`` (steady state, compilation excluded), ``engine``
             (``"compiled"`` or ``"eager"``), ``compile_s`` (tracing + compilation, 0 for eager),
-            ``fallback`` (why the eager engine ran instead, if it did) and ``n_steps``.
+            ``fallback`` (why the eager engine ran instead, if it did) and ``n_steps``; compiled runs
+            add ``blocks``, ``block_size``, ``threads`` and ``blocking`` (why the batch is not split
+            into member blocks, ``None`` when it is).
         """
         if method not in STEPPERS:
             raise ConfigError("sim.method", f"must be one of {sorted(STEPPERS)}, got {method!r}")
@@ -301,6 +309,9 @@ class ClosedLoop:
             raise ConfigError("sim.dtype", f"must be torch.float64 or torch.float32, got {dtype!r}")
         if compile not in ("auto", True, False):
             raise ConfigError("sim.compile", f"must be 'auto', True or False, got {compile!r}")
+        if block_size is not None and (isinstance(block_size, bool) or not isinstance(block_size, int)
+                                       or block_size < 0):
+            raise ConfigError("sim.block_size", f"must be an integer >= 0, got {block_size!r}")
         record_every = int(record_every)
         n_steps = int(round(T / dt))
         if n_steps < 1:
@@ -338,7 +349,7 @@ class ClosedLoop:
         try:
             return self._run(T, dt, B, method, ns, held, d_steps, L, bound, record_every, record, final_window,
                              dtype, device, progress, state0, compile, stream_to, stream_chunk, chunk_steps,
-                             n_steps, control_period, delay)
+                             n_steps, control_period, delay, block_size)
         finally:
             self._restore(changes)
 
@@ -394,7 +405,7 @@ class ClosedLoop:
 
     def _run(self, T, dt, B, method, ns, held, d_steps, L, bound, record_every, record, final_window,
              dtype, device, progress, state0, compile, stream_to, stream_chunk, chunk_steps, n_steps,
-             control_period, delay) -> SimResult:
+             control_period, delay, block_size=None) -> SimResult:
         with torch.no_grad():
             S0 = self.initial_state(B, dtype, device)
             if state0:
@@ -444,6 +455,7 @@ class ClosedLoop:
             # engine
             engine, reason = self._choose_engine(compile, n_steps, B, device)
             runner = None
+            layout = None
             compile_s = 0.0
             n_rec = n_steps // record_every + 1
             recorder = make_recorder(n_rec, stream_to, stream_chunk)
@@ -480,13 +492,16 @@ class ClosedLoop:
                     if engine == "compiled" and runner is None:
                         tic = _time.perf_counter()
                         try:
-                            runner = CompiledChunk(prog, carry)
+                            runner, layout = compiled_runner(prog, carry, block_size)
                             k1 = k + 1  # the first call compiles: one step, so its time is the compile time
                             carry = runner(k, k1, carry)
                             if device.type == "cuda":
                                 torch.cuda.synchronize(device)
                         except Exception as exc:  # compilation unavailable or failed: eager, one warning
+                            if runner is not None and hasattr(runner, "close"):
+                                runner.close()
                             runner = None
+                            layout = None
                             engine = "eager"
                             reason = f"{type(exc).__name__}: {str(exc).strip().splitlines()[0][:300]}" \
                                 if str(exc).strip() else type(exc).__name__
@@ -537,6 +552,9 @@ class ClosedLoop:
             except BaseException:
                 recorder.abort()
                 raise
+            finally:
+                if runner is not None and hasattr(runner, "close"):
+                    runner.close()
 
         accum = {k: v.detach().cpu().numpy() for k, v in acc.items()}
         accum["T"] = np.array(T)
@@ -551,6 +569,7 @@ class ClosedLoop:
         if runner is not None:
             info["compile_cache"] = runner.cached  # "memory", "disk" or None (compiled in this run)
             info["trace_s"] = runner.trace_s
+            info.update(layout or {})
         return SimResult(traj, accum, ds >= 0, dtime, reasons, final_state, wall, info=info)
 
     @staticmethod
