@@ -211,12 +211,13 @@ def build_case(n_grid: int = 7):
     return build(resolve(cfg))
 
 
-def run_neuroadapt(T: float, dt: float, B: int, engine: str, dtype: str, device: str, repeats: int = 1) -> dict:
+def run_neuroadapt(T: float, dt: float, B: int, engine: str, dtype: str, device: str, repeats: int = 1,
+                   block_size: Optional[int] = None) -> dict:
     loop, _ = build_case()
-    return _simulate(loop, T, dt, B, engine, dtype, device, repeats)
+    return _simulate(loop, T, dt, B, engine, dtype, device, repeats, block_size)
 
 
-def _simulate(loop, T, dt, B, engine, dtype, device, repeats=1) -> dict:
+def _simulate(loop, T, dt, B, engine, dtype, device, repeats=1, block_size=None) -> dict:
     import torch
 
     comp = {"compiled": True, "eager": False, "auto": "auto"}[engine]
@@ -226,7 +227,7 @@ def _simulate(loop, T, dt, B, engine, dtype, device, repeats=1) -> dict:
     tic_all = time.perf_counter()
     for i in range(max(1, repeats)):
         res = loop.simulate(T=T, dt=dt, batch=B, method="rk4", record_every=int(round(T / dt)), compile=comp,
-                            dtype=td, device=device)
+                            dtype=td, device=device, block_size=block_size)
         info = res.info
         if first is None:
             first = info
@@ -241,7 +242,8 @@ def _simulate(loop, T, dt, B, engine, dtype, device, repeats=1) -> dict:
             "steps": first["n_steps"], "steps_per_s_member": sps, "engine": first["engine"],
             "compile_s": float(first["compile_s"]), "compile_cache": first.get("compile_cache"),
             "trace_s": first.get("trace_s"), "fallback": first.get("fallback"), "timed_steps": best["timed_steps"],
-            "repeats": max(1, repeats), "total_wall_s": wall_all}
+            "repeats": max(1, repeats), "total_wall_s": wall_all,
+            "layout": {k: first.get(k) for k in ("blocks", "block_size", "threads", "blocking") if k in first}}
 
 
 # ============================================================================ driver
@@ -279,10 +281,19 @@ def _entry(name, r, tol, ref_rms, adaptive):
     e = {"run_steps_per_s": float(rsps), "rms_error": float(r["rms"][0]), "rms_spread": float(np.ptp(r["rms"])),
          "batch": int(B), "sim_time_s": r["steps"] * 1e-3, "steady_wall_s": float(r["wall"]),
          "rms_deviation": err, "tolerance": tol, "agrees": bool(err <= tol), "method": "adaptive" if adaptive else "fixed"}
-    for k in ("engine", "compile_s", "compile_cache", "trace_s", "fallback", "repeats", "nfev"):
+    for k in ("engine", "compile_s", "compile_cache", "trace_s", "fallback", "repeats", "nfev", "layout"):
         if k in r:
             e[k] = r[k]
     return e
+
+
+def _layout_text(layout: Optional[dict]) -> str:
+    """``", 4 blocks x 256 on 2 threads"`` (or ``", one kernel on 2 threads"``) for a compiled run."""
+    if not layout or not layout.get("blocks"):
+        return ""
+    if layout["blocks"] > 1:
+        return f", {layout['blocks']} blocks x {layout['block_size']} on {layout['threads']} threads"
+    return f", one kernel on {layout.get('threads') or 1} thread{'s' if (layout.get('threads') or 1) > 1 else ''}"
 
 
 def _fmt(x, nd=3):
@@ -309,6 +320,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--batch", type=int, default=None, help="the large batch (default 1024)")
     p.add_argument("--repeats", type=int, default=3, help="timed repeats of the neuroadapt variants (best counts)")
     p.add_argument("--no-scaling", action="store_true", help="skip the scaling table")
+    p.add_argument("--block-size", type=int, default=None,
+                   help="members per compiled block on CPU (default 256; 0: the whole batch as one kernel "
+                        "parallelised by OpenMP, the engine's layout before member blocks)")
     p.add_argument("--omp-wait", default=None, choices=["passive", "active", "inherit"],
                    help="OMP_WAIT_POLICY of the run (default passive: the bench re-runs itself in a child process "
                         "with it set; on a machine shared with other jobs, spinning OpenMP threads cost the compiled "
@@ -376,8 +390,8 @@ def main(argv: Optional[List[str]] = None) -> int:
     run("numpy_vectorized_b1024", run_numpy_vectorized, T, dt, Bbig)
     run("scipy_solve_ivp_b1", run_solve_ivp, T, dt)
     run("python_control_b1", run_python_control, T, dt)
-    run("neuroadapt_b1", run_neuroadapt, T, dt, 1, engine, args.dtype, device, repeats)
-    run("neuroadapt_b1024", run_neuroadapt, T, dt, Bbig, engine, args.dtype, device, repeats)
+    run("neuroadapt_b1", run_neuroadapt, T, dt, 1, engine, args.dtype, device, repeats, args.block_size)
+    run("neuroadapt_b1024", run_neuroadapt, T, dt, Bbig, engine, args.dtype, device, repeats, args.block_size)
     if device.startswith("cuda") and not quick:
         run("neuroadapt_b65536", run_neuroadapt, T, dt, 65536, engine, args.dtype, device, 1)
 
@@ -418,7 +432,7 @@ def main(argv: Optional[List[str]] = None) -> int:
             if ng == 7 and B in (1, Bbig) and engine != "auto":
                 src = variants["neuroadapt_b1" if B == 1 else "neuroadapt_b1024"]
                 row.update(run_steps_per_s=src["run_steps_per_s"], sim_time_s=T, compile_s=src.get("compile_s"),
-                           engine=src.get("engine"), source="main variant")
+                           engine=src.get("engine"), layout=src.get("layout"), source="main variant")
                 scaling.append(row)
                 continue
             Ts = scaling_T(B, m, T)
@@ -434,9 +448,9 @@ def main(argv: Optional[List[str]] = None) -> int:
                 continue
             loop, _ = build_case(ng)
             tic = time.perf_counter()
-            r = _simulate(loop, Ts, dt, B, engine, args.dtype, device, 1)
+            r = _simulate(loop, Ts, dt, B, engine, args.dtype, device, 1, args.block_size)
             row.update(run_steps_per_s=r["steps_per_s_member"] * B, sim_time_s=Ts, compile_s=r["compile_s"],
-                       compile_cache=r["compile_cache"], engine=r["engine"],
+                       compile_cache=r["compile_cache"], engine=r["engine"], layout=r.get("layout"),
                        run_steps_x_features_per_s=r["steps_per_s_member"] * B * m)
             if r["compile_cache"] is None and r["engine"] == "compiled":
                 compile_est = max(compile_est, r["compile_s"])
@@ -463,7 +477,7 @@ def main(argv: Optional[List[str]] = None) -> int:
                      f"{(format(v.get('rms_deviation'), '.1e') if v.get('rms_deviation') is not None else '-'):>9} "
                      f"{'yes' if v.get('agrees') else 'NO':>6} "
                      f"{(format(v['compile_s'], '.1f') if 'compile_s' in v else '-'):>10}  "
-                     f"{v.get('engine', v.get('note', ''))}")
+                     f"{v.get('engine', v.get('note', ''))}{_layout_text(v.get('layout'))}")
     lines.append("")
     for k, x in ratios.items():
         tgt = TARGETS.get(k)
@@ -477,21 +491,16 @@ def main(argv: Optional[List[str]] = None) -> int:
             lines.append(f"{row['batch']:>6} {row['centres']:>8} {row.get('sim_time_s', '-'):>6} {_fmt(rs):>12} "
                          f"{_fmt(rs * row['features'] if rs else None):>13} "
                          f"{(format(row['compile_s'], '.1f') if row.get('compile_s') is not None else '-'):>10}"
-                         f"  {row.get('note', row.get('source', row.get('compile_cache') or ''))}")
+                         f"  {row.get('note', row.get('source', row.get('compile_cache') or ''))}"
+                         f"{_layout_text(row.get('layout'))}")
     lines.append("")
     lines.append(f"threads = {threads}, cpu = {doc['machine']['cpu']}, bench wall = {wall:.1f} s")
     print("\n".join(lines), file=log if args.json else out, flush=True)
     if args.json:
-        print(json.dumps(doc, default=_jsonable), file=out, flush=True)
+        from .runner import jsonable
+
+        print(json.dumps(jsonable(doc), allow_nan=False, default=str), file=out, flush=True)
     return 0
-
-
-def _jsonable(o):
-    if isinstance(o, np.generic):
-        return o.item()
-    if isinstance(o, np.ndarray):
-        return o.tolist()
-    return str(o)
 
 
 if __name__ == "__main__":  # pragma: no cover
