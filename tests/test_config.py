@@ -91,6 +91,8 @@ BAD = [
      "sim.batch", "law.Gamma has 2"),
     ("hf_cutoff_not_resolved", _set("sim.record_every", 400), "sim.record_every", "hf_cutoff"),
     ("control_period_not_multiple", _set("sim.control_period", 0.0015), "sim.control_period", "0.0015"),
+    ("negative_block_size", _set("sim.block_size", -4), "sim.block_size", "got -4"),
+    ("float_block_size", _set("sim.block_size", 2.5), "sim.block_size", "2.5"),
 ]
 
 
@@ -163,7 +165,8 @@ def test_reference_case_matches_its_specification():
     t = torch.tensor(2.0, dtype=torch.float64)
     assert loop.reference(t).item() == pytest.approx(np.sin(1.0) + 0.5 * np.sin(2.6), abs=1e-15)
     assert kw == {"T": 20.0, "dt": 1e-3, "batch": 1, "method": "rk4", "control_period": None, "delay": None,
-                  "bound": 1e8, "record_every": 1, "final_window": 0.2, "record": None, "compile": "auto"}
+                  "bound": 1e8, "record_every": 1, "final_window": 0.2, "record": None, "compile": "auto",
+                  "block_size": None}
     x0 = loop.initial_state(1)
     assert x0["plant.x"].tolist() == [[1.0, 0.0]] and x0["ref.x_m"].tolist() == [[0.0, 0.0]]
     assert float(x0["ctrl.Theta"].abs().max()) == 0.0

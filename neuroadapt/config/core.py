@@ -320,7 +320,7 @@ def _sim_defaults() -> Dict[str, inspect.Parameter]:
 
     p = _signature(ClosedLoop.simulate)[0]
     keys = ("T", "dt", "method", "batch", "control_period", "delay", "bound", "record_every", "final_window",
-            "record", "compile")
+            "record", "compile", "block_size")
     out = {k: p[k] for k in keys}
     out["hf_cutoff"] = _signature(compute_metrics)[0]["hf_cutoff"]
     out["health_window"] = inspect.Parameter("health_window", inspect.Parameter.KEYWORD_ONLY, default=1.0)
@@ -393,6 +393,10 @@ def _resolve_sim(spec) -> dict:
         raise ConfigError("sim.record", f"expected a list of signal names, got {_show(rec)}")
     if out["compile"] not in ("auto", True, False):
         raise ConfigError("sim.compile", f"must be 'auto', true or false, got {_show(out['compile'])}")
+    bs = out["block_size"]
+    if bs is not None and (isinstance(bs, bool) or not isinstance(bs, int) or bs < 0):
+        raise ConfigError("sim.block_size", f"must be an integer >= 0 (0: the batch as one kernel) or null for "
+                                            f"the default, got {_show(bs)}")
     hw = out["health_window"]
     if hw is not None and (not _is_number(hw) or not math.isfinite(hw) or hw <= 0):
         raise ConfigError("sim.health_window", f"must be a window in seconds > 0, or null for no adaptation-health "
@@ -592,7 +596,7 @@ def sim_kwargs(cfg: dict) -> dict:
     """Keyword arguments of :meth:`ClosedLoop.simulate` from a resolved config's ``sim`` section."""
     s = cfg["sim"]
     return {k: s[k] for k in ("T", "dt", "batch", "method", "control_period", "delay", "bound", "record_every",
-                              "final_window", "record", "compile")}
+                              "final_window", "record", "compile", "block_size")}
 
 
 def metrics_kwargs(cfg: dict) -> dict:

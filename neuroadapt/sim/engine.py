@@ -116,7 +116,8 @@ class StepProgram:
     (B,) bool, ``div_step`` (B,) long (step after which a member was frozen, −1 if never),
     ``div_reason`` (B,) long (:data:`REASONS`); ``acc/<name>`` (B,) metric accumulators and
     ``u_prev`` (B, p); ``rec/<signal>`` the signals captured at the chunk's first step, for
-    recording; ``d_steps`` (B,) the per-member delays in steps (delayed mode).  Every entry holds
+    recording; ``d_steps`` (B,) the per-member delays in steps (delayed mode); ``k_final`` (B,) the
+    first step of the final metric window.  Every entry holds
     its members along dim 0 except ``buf`` (dim 1), see :func:`member_dim`.
     """
 
@@ -170,6 +171,8 @@ class StepProgram:
                 c["buf"] = u0.unsqueeze(0).repeat(P.L, 1, 1)
                 c["d_steps"] = P.d_steps.clone()  # per-member delays travel with the members
         c["alive"] = torch.ones(B, dtype=torch.bool, device=dev)
+        # an input rather than a constant of the traced step, so one compiled chunk serves every T
+        c["k_final"] = torch.full((B,), P.k_final, dtype=torch.long, device=dev)
         c["div_step"] = torch.full((B,), -1, dtype=torch.long, device=dev)
         c["div_reason"] = torch.zeros(B, dtype=torch.long, device=dev)
         for n in ACC_NAMES:
@@ -181,8 +184,12 @@ class StepProgram:
         return c
 
     # ------------------------------------------------------------------ metrics
-    def accumulate(self, acc: Dict[str, Tensor], k, sig, u_applied, mask, u_prev):
-        """Step-accurate metric accumulators (same arithmetic in both engines); returns new u_prev."""
+    def accumulate(self, acc: Dict[str, Tensor], k, sig, u_applied, mask, u_prev, k_final=None):
+        """Step-accurate metric accumulators (same arithmetic in both engines); returns new u_prev.
+
+        ``k_final`` (B,) is the first step of the final window as a tensor (traced step); ``None``
+        takes ``plan.k_final`` (eager engine: a Python branch).
+        """
         P = self.plan
         B = P.B
         m = mask.to(P.dtype)
@@ -190,7 +197,7 @@ class StepProgram:
             e2 = sig["e"].reshape(B, -1).pow(2).sum(1)
             en = e2.sqrt()
             g1 = k >= 1
-            gf = _and(g1, k >= P.k_final)
+            gf = _and(g1, k >= (P.k_final if k_final is None else k_final))
             acc["sum_e2"] = _where(g1, acc["sum_e2"] + m * e2, acc["sum_e2"])
             acc["n"] = _where(g1, acc["n"] + m, acc["n"])
             acc["max_e"] = _where(g1, torch.where(mask, torch.maximum(acc["max_e"], en), acc["max_e"]), acc["max_e"])
@@ -261,7 +268,8 @@ class StepProgram:
             out["rec/" + s] = _where(first, sig1[s].reshape(shape).to(dtype), c["rec/" + s])
 
         acc = {n: c["acc/" + n] for n in ACC_NAMES}
-        out["u_prev"] = self.accumulate(acc, k, sig1, sig1["u_cmd"], c["alive"], c["u_prev"])
+        out["u_prev"] = self.accumulate(acc, k, sig1, sig1["u_cmd"], c["alive"], c["u_prev"],
+                                        c["k_final"] if traced else None)
         for n in ACC_NAMES:
             out["acc/" + n] = acc[n]
 
@@ -588,6 +596,13 @@ def _topo_sort(g: torch.fx.Graph) -> None:
 _COMPILED: Dict[tuple, Callable] = {}
 #: Bump when the generated chunk's calling convention changes (part of the cache key).
 ENGINE_VERSION = "2"
+#: Inductor settings of the CPU kernels (part of the cache key).  No vectorised loop tails: the
+#: per-member (B, 2) arrays of a second-order plant would otherwise run as 8-lane masked vectors
+#: holding 2 values (a masked load/store is a copy through a temporary); ``fp-contract=fast`` lets
+#: the compiler fuse multiply-adds (results differ from the eager engine by rounding only).  On the
+#: wing-rock benchmark, one block of 256 members on one thread: 542 k run-steps/s with inductor's
+#: defaults, 605 k without tail vectorisation, 684 k with both settings.
+CPU_INDUCTOR_CONFIGS = {"cpp.enable_loop_tail_vec": False, "cpp.enable_floating_point_contract_flag": "fast"}
 
 
 def _meta(v: Tensor) -> tuple:
@@ -712,7 +727,7 @@ class CompiledChunk:
         import hashlib
 
         h = hashlib.sha256()
-        for part in (ENGINE_VERSION, torch.__version__, gm.code, str(dev), str(self.threads),
+        for part in (ENGINE_VERSION, torch.__version__, gm.code, str(dev), str(self.threads), repr(CPU_INDUCTOR_CONFIGS),
                      repr([_meta(v) for v in pools0]), repr([_meta(v) for v in self.consts])):
             h.update(part.encode())
             h.update(b"\0")
@@ -741,7 +756,7 @@ class CompiledChunk:
                 warnings.simplefilter("ignore")
                 ep = torch.export.export(_Chunk(self.gm, self.n_carry), args, strict=False)
                 tmp = os.path.join(d, f".chunk-{self.key}-{os.getpid()}.pt2")
-                configs = {"cpp.threads": self.threads} if dev.type == "cpu" else {}
+                configs = dict(CPU_INDUCTOR_CONFIGS, **{"cpp.threads": self.threads}) if dev.type == "cpu" else {}
                 torch._inductor.aoti_compile_and_package(ep, package_path=tmp, inductor_configs=configs)
             os.replace(tmp, path)
         else:
@@ -785,12 +800,15 @@ class CompiledChunk:
 
 
 # ====================================================================== member blocks (CPU)
-#: Members per compiled block on CPU (``ClosedLoop.simulate(block_size=...)``): small enough for a
-#: block's working set to stay in the core's L2 cache over a whole chunk, large enough that the
-#: driver's fixed cost per step (≈ 30 µs) is a small part of a block-step.  On the wing-rock
-#: benchmark, single-threaded, B = 128 / 256 / 512 / 1024 ran at 458 k / 520 k / 479 k / 393 k
-#: run-steps/s.
-DEFAULT_BLOCK = 256
+#: Continuous-state entries per compiled block on CPU (members x state width) when
+#: ``ClosedLoop.simulate(block_size=None)``: small enough for a block's working set to stay in the
+#: core's L2 cache over a whole chunk, large enough that the driver's fixed cost per step (≈ 30 µs)
+#: is a small part of a block-step.  On the wing-rock benchmark (54 states per member),
+#: single-threaded, B = 128 / 256 / 512 / 1024 ran at 458 k / 520 k / 479 k / 393 k run-steps/s:
+#: 256 members x 54 states.
+DEFAULT_BLOCK_ELEMENTS = 256 * 54
+#: Most members per block.
+MAX_BLOCK = 1024
 #: Fewest members per block when a batch is split only to occupy every thread.
 MIN_BLOCK = 16
 
@@ -812,14 +830,20 @@ def block_plan(plan: RunPlan, b: int) -> RunPlan:
     return dataclasses.replace(plan, B=b, d_steps=plan.d_steps[:b], rec_shapes=shapes)
 
 
-def plan_blocks(B: int, threads: int, block_size: Optional[int] = None) -> int:
+def default_block_size(width: int) -> int:
+    """Members per block for a continuous state of ``width`` entries per member."""
+    return max(MIN_BLOCK, min(MAX_BLOCK, DEFAULT_BLOCK_ELEMENTS // max(1, int(width))))
+
+
+def plan_blocks(B: int, threads: int, block_size: Optional[int] = None, width: int = 54) -> int:
     """Number of member blocks for a CPU run of ``B`` members on ``threads`` threads.
 
-    ``ceil(B / block_size)`` blocks (``block_size`` default :data:`DEFAULT_BLOCK`; ``0`` disables
-    blocking), at least one per thread when every block keeps :data:`MIN_BLOCK` members, and a
-    multiple of ``threads`` so that the threads get equal shares.
+    ``ceil(B / block_size)`` blocks (``block_size`` default :func:`default_block_size` of the state
+    ``width``: 256 members for the 54 states of the wing-rock benchmark; ``0`` disables blocking),
+    at least one per thread when every block keeps :data:`MIN_BLOCK` members, and a multiple of
+    ``threads`` so that the threads get equal shares.
     """
-    bs = DEFAULT_BLOCK if block_size is None else int(block_size)
+    bs = default_block_size(width) if block_size is None else int(block_size)
     if bs <= 0 or B < 2:
         return 1
     nb = -(-B // bs)
@@ -942,7 +966,7 @@ def compiled_runner(program: StepProgram, carry: Dict[str, Tensor], block_size: 
     if P.device.type != "cpu":
         return CompiledChunk(program, carry), {"blocks": 1, "block_size": P.B, "threads": None,
                                                "blocking": f"device {P.device.type}"}
-    nb = plan_blocks(P.B, T, block_size)
+    nb = plan_blocks(P.B, T, block_size, width=int(carry["y"].shape[1]))
     why = None
     if nb > 1:
         import logging

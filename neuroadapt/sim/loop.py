@@ -280,7 +280,8 @@ class ClosedLoop:
             Most steps one compiled call advances (default 20000); a call also ends at every
             record instant.
         block_size : int, optional
-            Compiled engine on CPU: members per block (default 256, see
+            Compiled engine on CPU: members per block (default: about 13 800 continuous states per
+            block, 256 members of the 54-state wing-rock case, see
             :func:`neuroadapt.sim.engine.plan_blocks`).  The batch runs as blocks of at most this many
             members, each block's chunk on one thread with single-threaded kernels, the blocks spread
             over ``torch.get_num_threads()`` threads.  ``0`` runs the whole batch as one kernel
