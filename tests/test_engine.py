@@ -134,8 +134,24 @@ def test_packer_round_trip():
     pools = p.pack(d)
     assert len(pools) == 3  # float64, bool, int64
     back = p.unpack(pools)
+    fast = p.views(pools)
     for k, v in d.items():
         assert back[k].dtype == v.dtype and torch.equal(back[k], v)
+        assert fast[k].shape == v.shape and torch.equal(fast[k], v)
+        assert fast[k].untyped_storage().data_ptr() == pools[p.dtypes.index(v.dtype)].untyped_storage().data_ptr()
+
+
+def test_pool_carry_is_reused_only_unchanged():
+    d = {"y": torch.zeros(2, 3, dtype=torch.float64), "alive": torch.ones(2, dtype=torch.bool)}
+    p = engine.Packer(d)
+    pools = p.pack(d)
+    owner = object()
+    c = engine.PoolCarry(p.views(pools), pools, owner)
+    assert c.pools_for(owner) is c.pools and c.pools_for(object()) is None
+    c["y"][0, 0] = 5.0  # in place: lands in the pool, still reusable
+    assert c.pools_for(owner) is not None and pools[0][0] == 5.0
+    c["y"] = torch.ones(2, 3, dtype=torch.float64)  # replaced: must be packed again
+    assert c.pools_for(owner) is None
 
 
 def test_bench_quick_json_schema_and_agreement(capsys):

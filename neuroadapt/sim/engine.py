@@ -508,6 +508,7 @@ class Packer:
                 self.groups[v.dtype] = []
                 self.dtypes.append(v.dtype)
             self.groups[v.dtype].append(n)
+        self.sizes = {dt: [math.prod(self.shapes[n]) for n in names] for dt, names in self.groups.items()}
 
     def pack(self, d: Dict[str, Tensor]) -> List[Tensor]:
         return [torch.cat([d[n].reshape(-1) for n in self.groups[dt]]) for dt in self.dtypes]
@@ -524,6 +525,41 @@ class Packer:
                 out[n] = pool[off:off + size].view(shape)
                 off += size
         return out
+
+    def views(self, pools: Sequence[Tensor]) -> Dict[str, Tensor]:
+        """:meth:`unpack` for concrete pools, in fewer calls (one split per pool; not for tracing)."""
+        out = {}
+        for dt, pool in zip(self.dtypes, pools):
+            for n, part in zip(self.groups[dt], pool.split_with_sizes(self.sizes[dt])):
+                out[n] = part.view(self.shapes[n])
+        return out
+
+
+class PoolCarry(dict):
+    """A carry returned by a compiled chunk: its entries are views of the chunk's output pools.
+
+    Handed back to the same chunk unchanged, the pools are used as they are (no re-packing);
+    in-place writes into an entry land in the pools (views share memory), and replacing an entry
+    marks the carry ``dirty`` so that it is packed again.
+    """
+
+    def __init__(self, entries: Dict[str, Tensor], pools: Sequence[Tensor], owner: object):
+        super().__init__(entries)
+        self.pools = list(pools)
+        self.owner = owner
+        self.dirty = False
+
+    def __setitem__(self, key, value):
+        self.dirty = True
+        super().__setitem__(key, value)
+
+    def __delitem__(self, key):
+        self.dirty = True
+        super().__delitem__(key)
+
+    def pools_for(self, owner: object) -> Optional[List[Tensor]]:
+        """The pools, when this carry came from ``owner`` and was not changed since."""
+        return self.pools if (self.owner is owner and not self.dirty) else None
 
 
 def pool_constants(gm: torch.fx.GraphModule, n_lead: int, values: List[Tensor]):
@@ -793,10 +829,13 @@ class CompiledChunk:
         dev = carry["y"].device
         a = torch.tensor(k0, dtype=torch.long, device=dev)
         b = torch.tensor(k1, dtype=torch.long, device=dev)
+        pools = carry.pools_for(self) if isinstance(carry, PoolCarry) else None
+        if pools is None:
+            pools = self.packer.pack(carry)
         with torch.no_grad():
-            out = self.fn(a, b, *self.packer.pack(carry), *self.consts)
+            out = self.fn(a, b, *pools, *self.consts)
         self.n_calls += 1
-        return self.packer.unpack(out)
+        return PoolCarry(self.packer.views(out), out, self)
 
 
 # ====================================================================== member blocks (CPU)
@@ -870,6 +909,55 @@ def _check_no_member_constants(gm: torch.fx.GraphModule, B: int) -> None:
                                   f"parameter of the {B} members?)")
 
 
+class BlockCarry(dict):
+    """The carry of a blocked run: the blocks' :class:`PoolCarry` s, joined entry by entry when read.
+
+    Handed back to the same :class:`BlockedChunk` unchanged, the blocks continue from their own
+    pools (no split, no join, no packing); replacing an entry marks it ``dirty``.
+    """
+
+    def __init__(self, parts: List["PoolCarry"], owner: "BlockedChunk"):
+        super().__init__()
+        self.parts = parts
+        self.owner = owner
+        self.dirty = False
+
+    def __missing__(self, name):
+        if name not in self.owner.names:
+            raise KeyError(name)
+        v = self.owner.join_entry(self.parts, name)
+        dict.__setitem__(self, name, v)
+        return v
+
+    def __contains__(self, name) -> bool:
+        return name in self.owner.names
+
+    def __iter__(self):
+        return iter(self.owner.names)
+
+    def __len__(self) -> int:
+        return len(self.owner.names)
+
+    def keys(self):
+        return list(self.owner.names)
+
+    def items(self):
+        return [(n, self[n]) for n in self.owner.names]
+
+    def values(self):
+        return [self[n] for n in self.owner.names]
+
+    def get(self, name, default=None):
+        return self[name] if name in self.owner.names else default
+
+    def __setitem__(self, key, value):
+        self.dirty = True
+        dict.__setitem__(self, key, value)
+
+    def parts_for(self, owner: "BlockedChunk") -> Optional[List["PoolCarry"]]:
+        return self.parts if (self.owner is owner and not self.dirty) else None
+
+
 class BlockedChunk:
     """The members of a CPU run in blocks of ``b``: one single-threaded compiled chunk, the blocks
     spread over a pool of threads.
@@ -917,21 +1005,24 @@ class BlockedChunk:
                 out[i][name] = v.narrow(d, i * self.b, self.b)
         return out
 
+    def join_entry(self, parts: Sequence[Dict[str, Tensor]], name: str) -> Tensor:
+        """Entry ``name`` of the whole batch from the blocks' carries ``parts`` (padding dropped)."""
+        d = member_dim(name)
+        v = torch.cat([p[name] for p in parts], dim=d)
+        return v.narrow(d, 0, self.B) if self.pad else v
+
     def join(self, parts: Sequence[Dict[str, Tensor]]) -> Dict[str, Tensor]:
-        out = {}
-        for name in self.names:
-            d = member_dim(name)
-            v = torch.cat([p[name] for p in parts], dim=d)
-            out[name] = v.narrow(d, 0, self.B) if self.pad else v
-        return out
+        return {name: self.join_entry(parts, name) for name in self.names}
 
     def __call__(self, k0: int, k1: int, carry: Dict[str, Tensor]) -> Dict[str, Tensor]:
-        blocks = self.split(carry)
+        blocks = carry.parts_for(self) if isinstance(carry, BlockCarry) else None
+        if blocks is None:
+            blocks = self.split(carry)
         inner = self.inner
         if inner.fn is None:
             inner.load_or_compile(blocks[0])
         if self.threads == 1:
-            return self.join([inner(k0, k1, blk) for blk in blocks])
+            return BlockCarry([inner(k0, k1, blk) for blk in blocks], self)
         if self._pool is None:
             from concurrent.futures import ThreadPoolExecutor
 
@@ -943,7 +1034,7 @@ class BlockedChunk:
         futures = [self._pool.submit(work, list(range(j, self.n_blocks, self.threads)))
                    for j in range(self.threads)]
         done = dict(pair for f in futures for pair in f.result())
-        return self.join([done[i] for i in range(self.n_blocks)])
+        return BlockCarry([done[i] for i in range(self.n_blocks)], self)
 
     def close(self) -> None:
         if self._pool is not None:
