@@ -186,13 +186,13 @@ def test_quick_reproduction_exits_zero_with_the_json_contract(quick):
     assert cpu < 90, f"quick mode took {cpu:.1f} CPU s"
 
 
-def test_claims_from_missing_results_are_not_reproduced(tmp_path, monkeypatch):
+def test_claims_from_missing_results_fail(tmp_path, monkeypatch):
     idn = tao2001.identities(50, seed=1)
     monkeypatch.setattr(tao2001, "identities", lambda n=2000, seed=0: idn)
     claims = tao2001.claims_from_results(str(tmp_path))
     assert [c.id for c in claims] == SHEET_IDS
     assert claims[0].status == "PASS"
-    assert all(c.status == "NOT REPRODUCED" for c in claims[1:])
+    assert all(c.status == "FAIL" and "no results file" in c.measured for c in claims[1:])
 
 
 def test_full_mode_step_and_workers_come_from_the_environment(monkeypatch):

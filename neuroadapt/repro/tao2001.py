@@ -598,7 +598,8 @@ def claims_from_results(out_dir: str) -> List[Claim]:
     """C1–C10 from the per-experiment files ``out_dir/results/tao2001_full_{main,stress,sweep}.json`` that
     each full-mode experiment writes when it finishes (so experiments run separately, e.g.
     ``_job("main", out_dir=...)`` in its own process, can be judged together).  C1 is recomputed here.
-    A missing file leaves its claims NOT REPRODUCED."""
+    A missing file (its experiment failed or was not run) makes its claims FAIL: nothing was
+    measured, which is not the investigated verdict NOT REPRODUCED stands for."""
     d = os.path.join(out_dir, "results")
 
     def load(name):
@@ -612,14 +613,14 @@ def claims_from_results(out_dir: str) -> List[Claim]:
     main = load("main")
     if main is None:
         for cid in ("C2", "C3", "C4", "C5", "C6", "C7", "C8"):
-            claims.append(Claim(cid, "main run", "-", "main run not finished", "NOT REPRODUCED"))
+            claims.append(Claim(cid, "main run", "-", "main run not finished (no results file)", "FAIL"))
     else:
         claims += main_claims(main)
     st, sw = load("stress"), load("sweep")
     claims.append(stress_claim(st) if st is not None else
-                  Claim("C9", "stress variant", "-", "stress run not finished", "NOT REPRODUCED"))
+                  Claim("C9", "stress variant", "-", "stress run not finished (no results file)", "FAIL"))
     claims.append(sweep_claim(sw) if sw is not None else
-                  Claim("C10", "12-point sweep", "-", "sweep not finished", "NOT REPRODUCED"))
+                  Claim("C10", "12-point sweep", "-", "sweep not finished (no results file)", "FAIL"))
     return claims
 
 
