@@ -321,8 +321,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--repeats", type=int, default=3, help="timed repeats of the neuroadapt variants (best counts)")
     p.add_argument("--no-scaling", action="store_true", help="skip the scaling table")
     p.add_argument("--block-size", type=int, default=None,
-                   help="members per compiled block on CPU (default 256; 0: the whole batch as one kernel "
-                        "parallelised by OpenMP, the engine's layout before member blocks)")
+                   help="members per compiled block on CPU (default from the state width: 256 for this case; "
+                        "0: the whole batch as one kernel parallelised by OpenMP, the engine's layout before "
+                        "member blocks)")
     p.add_argument("--omp-wait", default=None, choices=["passive", "active", "inherit"],
                    help="OMP_WAIT_POLICY of the run (default passive: the bench re-runs itself in a child process "
                         "with it set; on a machine shared with other jobs, spinning OpenMP threads cost the compiled "
