@@ -209,7 +209,7 @@ def test_block_split_join_round_trip_with_padding():
     assert (r.b, r.pad) == (3, 2)
     parts = r.split(carry)
     assert len(parts) == 4 and all(p["y"].shape[0] == 3 for p in parts) and parts[0]["buf"].shape[1] == 3
-    back = r.join(parts)
+    back = engine.BlockCarry(parts, r)  # what a blocked run hands back: entries joined when read
     for k, v in carry.items():
         assert torch.equal(back[k], v), k
     assert torch.equal(parts[3]["y"][1:], carry["y"][:1].expand(2, -1))  # padding = copies of member 0

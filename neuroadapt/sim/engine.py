@@ -748,17 +748,17 @@ class CompiledChunk:
             return (k + 1,) + tuple(packer.pack(out))
 
         k_ex = torch.zeros((), dtype=torch.long, device=dev)
+        pools0 = packer.pack(carry0)
         tic = _time.perf_counter()
         with torch.no_grad():
             gm = make_fx(flat_step, tracing_mode="fake", decomposition_table=DECOMPOSITIONS,
-                         _allow_non_fake_inputs=True)(k_ex, k_ex.clone(), *packer.pack(carry0))
+                         _allow_non_fake_inputs=True)(k_ex, k_ex.clone(), *pools0)
             if forbid_size is not None:
                 _check_no_member_constants(gm, forbid_size)
             gm, consts = lift_and_fold(gm)
             gm, self.consts = pool_constants(gm, 2 + n_pools, consts)
         self.trace_s = _time.perf_counter() - tic
         self.n_carry = n_pools
-        pools0 = packer.pack(carry0)
         self._like = [torch.empty(v.shape, dtype=v.dtype, device="meta") for v in pools0]
         import hashlib
 
@@ -837,6 +837,9 @@ class CompiledChunk:
         self.n_calls += 1
         return PoolCarry(self.packer.views(out), out, self)
 
+    def close(self) -> None:
+        """Nothing to release (the runner protocol of ``ClosedLoop._run``; see :meth:`BlockedChunk.close`)."""
+
 
 # ====================================================================== member blocks (CPU)
 #: Continuous-state entries per compiled block on CPU (members x state width) when
@@ -913,7 +916,8 @@ class BlockCarry(dict):
     """The carry of a blocked run: the blocks' :class:`PoolCarry` s, joined entry by entry when read.
 
     Handed back to the same :class:`BlockedChunk` unchanged, the blocks continue from their own
-    pools (no split, no join, no packing); replacing an entry marks it ``dirty``.
+    pools (no split, no join, no packing); replacing an entry marks it ``dirty``.  A joined entry
+    is a copy: written into in place, it does not reach the blocks (replace it instead).
     """
 
     def __init__(self, parts: List["PoolCarry"], owner: "BlockedChunk"):
@@ -1010,9 +1014,6 @@ class BlockedChunk:
         d = member_dim(name)
         v = torch.cat([p[name] for p in parts], dim=d)
         return v.narrow(d, 0, self.B) if self.pad else v
-
-    def join(self, parts: Sequence[Dict[str, Tensor]]) -> Dict[str, Tensor]:
-        return {name: self.join_entry(parts, name) for name in self.names}
 
     def __call__(self, k0: int, k1: int, carry: Dict[str, Tensor]) -> Dict[str, Tensor]:
         blocks = carry.parts_for(self) if isinstance(carry, BlockCarry) else None

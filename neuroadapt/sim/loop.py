@@ -499,7 +499,7 @@ class ClosedLoop:
                             if device.type == "cuda":
                                 torch.cuda.synchronize(device)
                         except Exception as exc:  # compilation unavailable or failed: eager, one warning
-                            if runner is not None and hasattr(runner, "close"):
+                            if runner is not None:
                                 runner.close()
                             runner = None
                             layout = None
@@ -554,7 +554,7 @@ class ClosedLoop:
                 recorder.abort()
                 raise
             finally:
-                if runner is not None and hasattr(runner, "close"):
+                if runner is not None:
                     runner.close()
 
         accum = {k: v.detach().cpu().numpy() for k, v in acc.items()}
