@@ -11,6 +11,20 @@ from .errors import ConfigError
 DEFAULT_DTYPE = torch.float64
 
 
+def _holds_string(v) -> bool:
+    if isinstance(v, (str, bytes)):
+        return True
+    if isinstance(v, (list, tuple)):
+        return any(_holds_string(x) for x in v)
+    return False
+
+
+def _brief(v) -> str:
+    import reprlib
+
+    return reprlib.repr(v)
+
+
 def as_tensor(value: Any, field: str, dtype: torch.dtype = DEFAULT_DTYPE, ndim: int | None = None) -> torch.Tensor:
     """Convert ``value`` to a tensor of ``dtype``; raise ``ConfigError(field)`` if it cannot be.
 
@@ -18,14 +32,17 @@ def as_tensor(value: Any, field: str, dtype: torch.dtype = DEFAULT_DTYPE, ndim: 
     """
     if isinstance(value, bool):
         raise ConfigError(field, f"expected a number or array, got bool {value!r}")
+    if _holds_string(value):
+        raise ConfigError(field, f"expected a number or array of numbers, got {_brief(value)} (a string is not "
+                                 f"converted)")
     try:
         t = torch.as_tensor(np.asarray(value, dtype=float) if not isinstance(value, torch.Tensor) else value, dtype=dtype)
     except (TypeError, ValueError) as exc:
-        raise ConfigError(field, f"expected a number or array, got {value!r} ({exc})") from None
+        raise ConfigError(field, f"expected a number or array, got {_brief(value)} ({exc})") from None
     if ndim is not None and t.ndim != ndim:
-        raise ConfigError(field, f"expected {ndim} dimension(s), got shape {tuple(t.shape)} (value {value!r})")
+        raise ConfigError(field, f"expected {ndim} dimension(s), got shape {tuple(t.shape)} (value {_brief(value)})")
     if not torch.isfinite(t).all():
-        raise ConfigError(field, f"must be finite, got {value!r}")
+        raise ConfigError(field, f"must be finite, got {_brief(value)}")
     return t
 
 

@@ -8,9 +8,11 @@ Subcommands::
     neuroadapt reproduce ID [--quick] [--json] [--out DIR]
     neuroadapt bench [ARGS ...]
 
-Exit codes: 0 success; 2 a usage or configuration error (one line on stderr, no traceback);
-``reproduce`` passes through its own (0 no FAIL, 1 a FAIL, 2 usage); ``bench`` passes through
-``neuroadapt.bench.main``'s.  See ``docs/cli.md``.
+Exit codes: 0 success; 1 a run whose every member diverged, or outputs that could not be written
+(the results are saved elsewhere and the message says where); 2 a usage or configuration error (one
+line on stderr, no traceback); 130 on SIGINT, 143 on SIGTERM; ``reproduce`` passes through its own
+(0 no FAIL, 1 a FAIL, 2 usage); ``bench`` passes through ``neuroadapt.bench.main``'s.  See
+``docs/cli.md``.
 """
 from __future__ import annotations
 
@@ -115,14 +117,25 @@ def _metric_table(metrics: dict, max_rows: int = 8) -> str:
     return "\n".join(lines)
 
 
-def cmd_run(args) -> int:
+def read_config(path) -> dict:
+    """The mapping a config file holds (a file holding anything else is a :class:`ConfigError`)."""
     from .config import read
+
+    raw = read(path)
+    if raw is None:
+        raise ConfigError("config", f"{path} is empty; a config is a mapping of sections (plant, controller, "
+                                    f"sim, ...)")
+    if not isinstance(raw, dict):
+        kind = {str: "a string", list: "a list"}.get(type(raw), f"a {type(raw).__name__}")
+        raise ConfigError("config", f"{path} holds {kind}, not a mapping of sections (plant, controller, sim, ...)")
+    return raw
+
+
+def cmd_run(args) -> int:
     from .runner import run_to_dir
 
-    raw = read(args.config)
+    raw = read_config(args.config)
     if args.set:
-        if not isinstance(raw, dict):
-            raise ConfigError("config", f"{args.config} does not hold a mapping")
         apply_overrides(raw, args.set)
 
     def log(msg):
@@ -133,6 +146,12 @@ def cmd_run(args) -> int:
     names = ", ".join(sorted(__import__("os").path.basename(p) for p in out.files.values()))
     print(f"{PROG} run: wrote {out.out_dir}/ ({names}) in {out.wall_time:.1f} s")
     print(_metric_table(out.metrics))
+    div = out.metrics["diverged"]
+    if any(div):
+        print(f"{PROG} run: {sum(div)} of {len(div)} member(s) diverged (their metrics cover the time before)")
+    if div and all(div):
+        _err("run", f"every member diverged; outputs written to {out.out_dir} (exit 1)")
+        return 1
     return 0
 
 
@@ -208,6 +227,11 @@ def cmd_bench(argv: Sequence[str]) -> int:
 
 
 # ---------------------------------------------------------------------------- parser
+def _verbosity(p: argparse.ArgumentParser) -> None:
+    p.add_argument("-v", "--verbose", action="count", default=0, help="more messages on stderr")
+    p.add_argument("-q", "--quiet", action="count", default=0, help="fewer messages on stderr")
+
+
 def build_parser() -> argparse.ArgumentParser:
     from . import __version__
 
@@ -241,6 +265,7 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("--no-figures", action="store_true", help="skip run.png")
     r.add_argument("--progress", action=argparse.BooleanOptionalAction, default=None,
                    help="progress bar (default: on for long runs on a terminal)")
+    _verbosity(r)
     r.set_defaults(func=cmd_run)
 
     ls = sub.add_parser("list", help="list registered plants, networks, law terms, controllers, ... with parameters",
@@ -260,6 +285,7 @@ def build_parser() -> argparse.ArgumentParser:
                    help="output directory (default ./neuroadapt-demo; replaced if it holds an earlier demo)")
     d.add_argument("--no-figures", action="store_true", help="skip the PNG figures")
     d.add_argument("--progress", action=argparse.BooleanOptionalAction, default=None, help="progress bar")
+    _verbosity(d)
     d.set_defaults(func=cmd_demo)
 
     rp = sub.add_parser("reproduce", help="reproduce a paper's claims (PASS / FAIL table)",
@@ -272,6 +298,7 @@ def build_parser() -> argparse.ArgumentParser:
     rp.add_argument("--json", action="store_true", help="also print one JSON object on the last line")
     rp.add_argument("--out", "-o", metavar="DIR", default=None, help="write figures and results here")
     rp.add_argument("--progress", action=argparse.BooleanOptionalAction, default=None, help="progress bars")
+    _verbosity(rp)
     rp.set_defaults(func=cmd_reproduce)
 
     sub.add_parser("bench", help="benchmarks (arguments go to neuroadapt.bench; see 'neuroadapt bench --help')",
@@ -279,9 +306,66 @@ def build_parser() -> argparse.ArgumentParser:
     return p
 
 
+class Terminated(BaseException):
+    """Raised in the main thread when the process receives SIGTERM."""
+
+
+def _on_sigterm(signum, frame):  # pragma: no cover - exercised in a subprocess test
+    raise Terminated()
+
+
+def _setup_logging(verbosity: int) -> None:
+    """``neuroadapt: message`` lines on stderr for the library's log records and warnings."""
+    import logging
+    import warnings
+
+    level = {0: logging.WARNING, 1: logging.INFO}.get(verbosity, logging.DEBUG if verbosity > 1 else logging.ERROR)
+    logger = logging.getLogger("neuroadapt")
+    logger.setLevel(level)
+    if not any(getattr(h, "_neuroadapt_cli", False) for h in logger.handlers):
+        h = logging.StreamHandler(sys.stderr)
+        h.setFormatter(logging.Formatter(f"{PROG}: %(message)s"))
+        h._neuroadapt_cli = True
+        logger.addHandler(h)
+    logger.propagate = False
+
+    def one_line(message, category, filename, lineno, file=None, line=None):
+        text = str(message)
+        text = text if text.startswith(PROG) else f"{PROG}: {text}"
+        print(text.splitlines()[0] if text else text, file=file or sys.stderr)
+
+    warnings.showwarning = one_line
+
+
 def main(argv: Optional[Sequence[str]] = None) -> int:
-    """Entry point of the ``neuroadapt`` console script; returns the exit code."""
+    """Entry point of the ``neuroadapt`` console script; returns the exit code.
+
+    Exit codes: 0 success; 1 a run whose every member diverged, a reproduction with a FAIL claim, or
+    outputs that could not be written (the message says where the results went); 2 a usage or
+    configuration error; 130 interrupted (SIGINT); 143 terminated (SIGTERM).  Errors are one line on
+    stderr, never a traceback.
+    """
+    import signal
+    import threading
+
     argv = list(sys.argv[1:] if argv is None else argv)
+    if threading.current_thread() is threading.main_thread():
+        try:
+            signal.signal(signal.SIGTERM, _on_sigterm)
+        except (ValueError, OSError):  # pragma: no cover
+            pass
+    command = argv[0] if argv and not argv[0].startswith("-") else PROG
+    try:
+        return _main(argv)
+    except KeyboardInterrupt:
+        _err(command, "interrupted")
+        return 130
+    except Terminated:
+        _err(command, "terminated")
+        return 143
+
+
+def _main(argv: list) -> int:
     if argv and argv[0] == "bench":
         return cmd_bench(argv[1:])
     parser = build_parser()
@@ -292,14 +376,20 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
     if args.command is None:
         parser.print_help()
         return 2
+    _setup_logging(getattr(args, "verbose", 0) - getattr(args, "quiet", 0))
+    from .runner import OutputError
+
     try:
         return int(args.func(args) or 0)
+    except OutputError as exc:
+        _err(args.command, str(exc))
+        return 1
     except NeuroadaptError as exc:
         _err(args.command, str(exc))
         return 2
-    except KeyboardInterrupt:
-        _err(args.command, "interrupted")
-        return 130
+    except RecursionError:
+        _err(args.command, "input nested too deeply to process")
+        return 2
     except BrokenPipeError:  # output piped into a command that stopped reading (| head)
         import os
 

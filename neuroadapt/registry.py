@@ -4,6 +4,12 @@ Each built-in class or factory registers itself with :func:`register` in its own
 A config ``type`` may also be an import path ``"package.module:Name"``, which is how a
 user's own block plugs in with no edit to neuroadapt.
 
+Configs are code: naming a module imports it (running its top level).  What an import path may
+name is limited: a subclass of the kind's base class (:data:`BASES`: ``Plant``, ``Approximator``,
+``LawTerm``, ``Projection``, ``Controller``, ``Command``, ``Block``) or a class or factory registered
+with :func:`register`; anything else (``os:system``, ``builtins:eval``) is refused before it is
+called.  Relative paths (``.mod:Name``) and empty parts (``:Name``, ``mod:``) are refused too.
+
 Kinds: ``plant``, ``network``, ``law_term``, ``projection``, ``controller``, ``reference``,
 ``ref_model``, ``observer``, ``actuator``.
 """
@@ -19,6 +25,13 @@ KINDS = ("plant", "network", "law_term", "projection", "controller", "reference"
          "actuator")
 
 _REGISTRY: Dict[str, Dict[str, Callable]] = {k: {} for k in KINDS}
+
+#: kind -> ``"module:Class"`` of the base class an import path must subclass
+BASES = {"plant": "neuroadapt.plants.base:Plant", "network": "neuroadapt.approximators.base:Approximator",
+         "law_term": "neuroadapt.laws.base:LawTerm", "projection": "neuroadapt.laws.base:Projection",
+         "controller": "neuroadapt.controllers.base:Controller", "reference": "neuroadapt.reference.commands:Command",
+         "ref_model": "neuroadapt.sim.block:Block", "observer": "neuroadapt.sim.block:Block",
+         "actuator": "neuroadapt.sim.block:Block"}
 
 
 def register(kind: str, name: str):
@@ -50,17 +63,56 @@ def entries(kind: str) -> Dict[str, Callable]:
     return dict(_REGISTRY[kind])
 
 
-def lookup(kind: str, name: str, field: str = "type") -> Callable:
-    """The class or factory registered as ``name``, or imported from ``"module:attr"``."""
-    if not isinstance(name, str):
-        raise ConfigError(field, f"expected a type name (string), got {name!r}")
-    if ":" in name:
-        mod, _, attr = name.partition(":")
+def import_path(path: str, field: str):
+    """The object named by ``"package.module:attr"`` (dotted attributes after the colon), imported.
+
+    Raises :class:`ConfigError` naming ``field`` for a malformed path, a module that cannot be found,
+    one that raises while it is imported (its error type and first line quoted), or a missing attribute.
+    """
+    mod, colon, attr = path.partition(":")
+    if not colon or not mod.strip() or not attr.strip():
+        raise ConfigError(field, f"expected an import path 'package.module:Name', got {path[:120]!r}")
+    if mod.startswith(".") or any(not p.isidentifier() for p in mod.split(".")) \
+            or any(not p.isidentifier() for p in attr.split(".")):
+        raise ConfigError(field, f"{path[:120]!r} is not an absolute import path 'package.module:Name' "
+                                 f"(relative paths are not allowed)")
+    try:
+        obj = importlib.import_module(mod)
+    except ModuleNotFoundError as exc:
+        raise ConfigError(field, f"cannot import {path!r}: no module named {exc.name!r}") from None
+    except Exception as exc:  # noqa: BLE001 - a user module that raises or does not compile
+        first = str(exc).strip().splitlines()[0][:200] if str(exc).strip() else ""
+        raise ConfigError(field, f"importing module {mod!r} of {path!r} failed: {type(exc).__name__}: {first}") \
+            from None
+    for part in attr.split("."):
         try:
-            obj = getattr(importlib.import_module(mod), attr)
-        except (ImportError, AttributeError) as exc:
-            raise ConfigError(field, f"cannot import {name!r}: {exc}") from None
-        return obj
+            obj = getattr(obj, part)
+        except AttributeError:
+            raise ConfigError(field, f"module {mod!r} has no attribute {attr!r} (from {path!r})") from None
+    return obj
+
+
+def _base(kind: str):
+    mod, _, name = BASES[kind].partition(":")
+    return getattr(importlib.import_module(mod), name)
+
+
+def lookup(kind: str, name: str, field: str = "type") -> Callable:
+    """The class or factory registered as ``name``, or imported from ``"module:attr"`` (only a subclass of
+    the kind's base class or a registered entry; see the module docstring)."""
+    if not isinstance(name, str):
+        raise ConfigError(field, f"expected a type name (string), got {str(name)[:80]!r}")
+    if ":" in name:
+        obj = import_path(name, field)
+        _load_builtins()
+        if any(obj is e for e in _REGISTRY[kind].values()):
+            return obj
+        base = _base(kind)
+        if inspect.isclass(obj) and issubclass(obj, base):
+            return obj
+        what = f"class {obj.__name__}" if inspect.isclass(obj) else f"{type(obj).__name__} {name!r}"
+        raise ConfigError(field, f"{name!r} names a {what}, not a subclass of {base.__name__} or a registered "
+                                 f"{kind} factory; refusing to call it")
     _load_builtins()
     table = _REGISTRY[kind]
     if name not in table:

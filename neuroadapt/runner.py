@@ -2,20 +2,22 @@
 
 :func:`run_to_dir` is what ``neuroadapt run CONFIG --out DIR`` does:
 
-1. resolve and build the config (a bad config fails here, before anything is created);
-2. simulate (nothing is on disk yet, so a run killed now leaves nothing behind);
-3. write ``config.yaml`` (resolved), ``trajectory.npz``, ``metrics.json`` and ``run.png``
-   into a hidden temporary directory beside ``DIR`` (``.DIR.partial-<pid>-<n>``);
-4. rename it to ``DIR`` with :func:`os.replace`.
+1. resolve, check and build the config once (:func:`neuroadapt.config.prepare`; a bad config fails
+   here, before anything is created);
+2. check ``DIR`` and create its hidden partial directory ``.DIR.partial-<host>-<pid>-<n>``
+   (:class:`neuroadapt.outdir.OutputDir`: an unwritable or dangerous ``--out`` fails here, before
+   the run);
+3. simulate;
+4. write ``config.yaml`` (resolved), ``trajectory.npz``, ``metrics.json``, the figures and the
+   marker file into the partial directory and put it in place of ``DIR`` atomically.
 
-A run that fails in step 3 removes its temporary directory; one killed (SIGKILL) during
-step 3 leaves only the hidden ``.DIR.partial-<pid>-…`` directory, which the next run into the
-same ``DIR`` removes once process ``<pid>`` is gone.  ``DIR`` itself is either absent or complete.
+``DIR`` itself is either absent or complete; a run killed at any point leaves at most the hidden
+partial directory, which the next run into the same ``DIR`` tidies (or promotes, when it is complete
+and ``DIR`` is missing).  If writing fails after the simulation, the results are saved under the
+system's temporary directory and the error says where (:func:`write_run`).
 """
 from __future__ import annotations
 
-import contextlib
-import itertools
 import json
 import math
 import os
@@ -24,17 +26,21 @@ import sys
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Callable, Dict, Iterator, Optional, Sequence
+from typing import Callable, Dict, Optional, Sequence
 
 import numpy as np
 
+from . import outdir as _outdir
 from .config import core as _cfg
-from .errors import ConfigError
+from .errors import ConfigError, NeuroadaptError
+
+
+class OutputError(NeuroadaptError):
+    """A finished run's outputs could not be written where asked (the message says where they went)."""
 
 #: Files every run directory holds.
-RUN_FILES = ("config.yaml", "trajectory.npz", "metrics.json", "run.png")
+RUN_FILES = ("config.yaml", "trajectory.npz", "metrics.json", "run.png", _outdir.MARKER)
 
-_counter = itertools.count()
 
 
 @dataclass
@@ -77,85 +83,26 @@ def metrics_document(metrics: dict, result, cfg: dict) -> dict:
         "steps_per_s": float(result.info.get("steps_per_s", 0.0)),
         "hf_cutoff_rad_s": float(cfg["sim"]["hf_cutoff"]),
         "final_window": float(cfg["sim"]["final_window"]),
+        "T_s": float(cfg["sim"]["T"]),
+        "engine": result.info.get("engine"),
+        "tracking_error": result.info.get("tracking_error"),
+        "diverged_count": int(np.sum(result.diverged)),
+        "notes": list(result.info.get("notes") or []),
         "neuroadapt_version": __version__,
     })
     return doc
 
 
-# ---------------------------------------------------------------------------- atomic directory
-def _pid_alive(pid: int) -> bool:
-    if pid == os.getpid():
-        return True
-    try:
-        os.kill(pid, 0)
-    except ProcessLookupError:
-        return False
-    except PermissionError:
-        return True
-    return True
+# ---------------------------------------------------------------------------- output directory
+# The directory contract lives in neuroadapt.outdir; these names stay importable from here.
+check_out_dir = _outdir.check_out_dir
+OutputDir = _outdir.OutputDir
 
 
-def _clean_stale(parent: Path, name: str) -> None:
-    """Remove ``.NAME.partial-<pid>-*`` / ``.NAME.old-<pid>-*`` left by killed runs."""
-    for p in parent.glob(f".{name}.*-*-*"):
-        kind, _, rest = p.name[len(name) + 2:].partition("-")
-        if kind not in ("partial", "old"):
-            continue
-        try:
-            pid = int(rest.split("-")[0])
-        except ValueError:
-            continue
-        if not _pid_alive(pid):
-            shutil.rmtree(p, ignore_errors=True)
-
-
-def check_out_dir(out_dir, overwrite: bool = False, marker: Sequence[str] = ()) -> Path:
-    """Raise :class:`ConfigError` (field ``--out``) unless ``out_dir`` can be (re)written.
-
-    ``marker``: with ``overwrite``, the existing directory must be empty or hold these files
-    (so that a demo never replaces a directory it did not write).
-    """
-    out = Path(os.path.abspath(out_dir))
-    if out.exists():
-        if not out.is_dir():
-            raise ConfigError("--out", f"{out_dir} exists and is not a directory")
-        if not overwrite:
-            raise ConfigError("--out", f"{out_dir} already exists; choose another directory or pass --overwrite")
-        if marker and any(out.iterdir()) and not all((out / m).exists() for m in marker):
-            raise ConfigError("--out", f"{out_dir} exists and does not look like an output of this command "
-                                       f"(no {', '.join(marker)}); not replacing it")
-    return out
-
-
-@contextlib.contextmanager
-def atomic_dir(out_dir, overwrite: bool = False) -> Iterator[Path]:
-    """Context manager yielding a temporary directory that becomes ``out_dir`` on success.
-
-    On an exception the temporary directory is removed and ``out_dir`` is left as it was.
-    """
-    out = Path(os.path.abspath(out_dir))
-    parent = out.parent
-    parent.mkdir(parents=True, exist_ok=True)
-    _clean_stale(parent, out.name)
-    tmp = parent / f".{out.name}.partial-{os.getpid()}-{next(_counter)}"
-    tmp.mkdir()
-    try:
-        yield tmp
-        for f in tmp.iterdir():  # flush file contents before the rename makes them visible
-            with open(f, "rb") as fh:
-                os.fsync(fh.fileno())
-        if out.exists():
-            if not overwrite:
-                raise ConfigError("--out", f"{out_dir} appeared while the run was going; not replacing it")
-            old = parent / f".{out.name}.old-{os.getpid()}-{next(_counter)}"
-            os.replace(out, old)
-            os.replace(tmp, out)
-            shutil.rmtree(old, ignore_errors=True)
-        else:
-            os.replace(tmp, out)
-    except BaseException:
-        shutil.rmtree(tmp, ignore_errors=True)
-        raise
+def atomic_dir(out_dir, overwrite: bool = False):
+    """Context manager yielding a hidden partial directory that becomes ``out_dir`` on success
+    (:class:`neuroadapt.outdir.OutputDir`)."""
+    return OutputDir(out_dir, overwrite)
 
 
 # ---------------------------------------------------------------------------- running
@@ -167,7 +114,7 @@ def _auto_progress(progress: Optional[bool], n_member_steps: int) -> bool:
 
 
 def execute(config, progress: Optional[bool] = None):
-    """Resolve, build and simulate a config.
+    """Simulate a config (raw, a path, or an :class:`~neuroadapt.config.Experiment` already prepared).
 
     Returns
     -------
@@ -175,19 +122,24 @@ def execute(config, progress: Optional[bool] = None):
         Resolved config.
     result : SimResult
     metrics : dict
-        ``result.metrics(hf_cutoff=sim.hf_cutoff)`` and, for an adaptive controller, the adaptation-health
+        ``result.metrics(hf_cutoff=sim.hf_cutoff)``, each member's per-member parameter values
+        (``member_params``) and, for an adaptive controller, the adaptation-health
         scalars of :func:`neuroadapt.analysis.health.health_metrics` (the series are in
         ``result.info["health"]``; the features ``phi`` are recorded for them unless ``sim.health_window``
         is null or the record would exceed :data:`HEALTH_MAX_ENTRIES`).
     """
-    cfg = _cfg.resolve(config)
-    loop, kw = _cfg.build(cfg)
-    n_steps = int(round(kw["T"] / kw["dt"]))
+    from dataclasses import replace
+
+    exp = config if isinstance(config, _cfg.Experiment) else _cfg.prepare(config)
+    cfg, loop = exp.config, exp.loop
+    n_steps = exp.spec.n_steps
     window = cfg["sim"].get("health_window", 1.0)
-    if window is not None and _health_applies(loop, kw, n_steps):
-        kw = dict(kw, record=list(kw.get("record") or []) + ["phi"])
-    result = loop.simulate(progress=_auto_progress(progress, n_steps), **kw)
+    recording = exp.recording
+    if window is not None and _health_applies(loop, exp, n_steps):
+        recording = replace(recording, record=tuple(recording.record or ()) + ("phi",))
+    result = exp.run(progress=_auto_progress(progress, n_steps), recording=recording)
     metrics = result.metrics(**_cfg.metrics_kwargs(cfg))
+    metrics["member_params"] = _cfg.member_values(cfg)
     if window is not None and getattr(loop.controller, "law", None) is not None:
         from .analysis.health import adaptation_health, health_metrics
 
@@ -201,7 +153,7 @@ def execute(config, progress: Optional[bool] = None):
 HEALTH_MAX_ENTRIES = 2 ** 25
 
 
-def _health_applies(loop, kw: dict, n_steps: int) -> bool:
+def _health_applies(loop, exp, n_steps: int) -> bool:
     """True when the controller adapts a law over features ``phi`` small enough to record."""
     ctrl = loop.controller
     if getattr(ctrl, "law", None) is None:
@@ -210,8 +162,8 @@ def _health_applies(loop, kw: dict, n_steps: int) -> bool:
     m = getattr(net, "n_features", None) or getattr(net, "hidden", None)
     if m is None:
         return False
-    samples = n_steps // int(kw.get("record_every") or 1) + 1
-    B = int(kw.get("batch") or 1)
+    samples = n_steps // exp.recording.record_every + 1
+    B = exp.spec.batch
     return B * samples * int(m) <= HEALTH_MAX_ENTRIES
 
 
@@ -257,30 +209,65 @@ def run_to_dir(config, out_dir, overwrite: bool = False, figures: bool = True, p
 
     Parameters
     ----------
-    config : mapping or path
+    config : mapping, path or Experiment
     out_dir : path
-        Must not exist unless ``overwrite``.
+        Must not exist unless ``overwrite`` (and then must be a directory neuroadapt wrote:
+        :mod:`neuroadapt.outdir`).
     figures : bool
         Write ``run.png``.
     progress : bool, optional
         Progress bar; default: on for long runs when stdout and stderr are terminals.
     log : callable, optional
         Called with one-line status messages.
+
+    Raises
+    ------
+    ConfigError
+        A bad config or ``--out``, before anything is simulated.
+    OutputError
+        The outputs could not be written after the simulation; the results were saved in the directory
+        the message names (:func:`neuroadapt.outdir.rescue`).
     """
     tic = time.perf_counter()
-    cfg = _cfg.resolve(config)
-    _cfg.build(cfg)  # every config error surfaces before anything is simulated or created
-    check_out_dir(out_dir, overwrite)
-    if log:
-        s = cfg["sim"]
-        log(f"simulating {cfg.get('name', 'config')}: {int(round(s['T'] / s['dt']))} steps of {s['dt']:g} s, "
-            f"batch {s['batch']}")
-    cfg, result, metrics = execute(cfg, progress)
-    with atomic_dir(out_dir, overwrite) as tmp:
-        files = write_outputs(tmp, cfg, result, metrics, figures)
-    out = os.path.abspath(out_dir)
+    exp = config if isinstance(config, _cfg.Experiment) else _cfg.prepare(config)
+    target = OutputDir(out_dir, overwrite)  # checked and its partial directory made before the run
+    try:
+        if log:
+            s = exp.spec
+            log(f"simulating {exp.config.get('name', 'config')}: {s.n_steps} steps of {s.dt:g} s, batch {s.batch}")
+        cfg, result, metrics = execute(exp, progress)
+    except BaseException:
+        shutil.rmtree(target.tmp, ignore_errors=True)
+        raise
+    files = write_run(target, cfg, result, metrics, figures)
+    out = str(target.out)
     return RunOutput(out, cfg, metrics, result, {k: os.path.join(out, v) for k, v in files.items()},
                      time.perf_counter() - tic)
+
+
+def write_run(target, cfg: dict, result, metrics: dict, figures: bool = True,
+              labels: Optional[Sequence[str]] = None, extra=None) -> Dict[str, str]:
+    """Write a finished run into ``target`` (an :class:`~neuroadapt.outdir.OutputDir`) and commit it.
+
+    ``extra(tmp, files)`` may add files.  When writing fails (disk full, permissions changed), the
+    trajectory and metrics are saved elsewhere and :class:`OutputError` says where: a finished
+    simulation is never discarded.
+    """
+    try:
+        with target as tmp:
+            files = write_outputs(tmp, cfg, result, metrics, figures, labels=labels)
+            if extra is not None:
+                extra(tmp, files)
+        return files
+    except (OSError, ValueError, RuntimeError) as exc:
+        reason = f"{type(exc).__name__}: {exc}"
+        try:
+            doc = metrics_document(metrics, result, cfg)
+        except Exception:  # noqa: BLE001
+            doc = None
+        where = _outdir.rescue(result, doc, reason)
+        saved = f"the results are saved in {where}" if where else "the results could not be saved anywhere"
+        raise OutputError(f"--out: could not write {target.out} ({reason}); {saved}") from None
 
 
 # ---------------------------------------------------------------------------- demo
@@ -353,16 +340,22 @@ def run_demo(out_dir="neuroadapt-demo", progress: Optional[bool] = None, figures
 
     stream = stream or sys.stdout
     tic = time.perf_counter()
-    check_out_dir(out_dir, overwrite=True, marker=("config.yaml", "metrics.json"))
-    cfg, result, metrics = execute(DEMO_CONFIG, progress)
+    target = OutputDir(out_dir, overwrite=True, command="demo")
+    try:
+        cfg, result, metrics = execute(DEMO_CONFIG, progress)
+    except BaseException:
+        shutil.rmtree(target.tmp, ignore_errors=True)
+        raise
     labels = DEMO_LABELS
-    with atomic_dir(out_dir, overwrite=True) as tmp:
-        files = write_outputs(tmp, cfg, result, metrics, figures, labels=labels)
+
+    def control_figure(tmp, files):
         if figures:
             fig = plot_control_comparison(result.trajectory, labels, title=run_title(cfg), metrics=metrics,
                                           zoom=DEMO_ZOOM)
             save(fig, tmp / "control.png")
             files["control"] = "control.png"
+
+    files = write_run(target, cfg, result, metrics, figures, labels=labels, extra=control_figure)
     wall = time.perf_counter() - tic
     out = os.path.abspath(out_dir)
     traj = result.trajectory

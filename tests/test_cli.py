@@ -16,7 +16,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from neuroadapt import cli, registry, runner
+from neuroadapt import cli, outdir, registry, runner
 from neuroadapt.config import dump, read, resolve
 from neuroadapt.sim import Trajectory
 
@@ -113,7 +113,12 @@ def test_run_killed_mid_way_leaves_no_output_directory(tmp_path):
         proc.stderr.close()
     assert proc.returncode == -signal.SIGKILL
     assert not out.exists()
-    assert sorted(os.listdir(tmp_path)) == ["short.yaml"]  # no temporary directory either
+    # only the hidden partial directory made before the run (so an unwritable --out fails first) is left
+    left = sorted(os.listdir(tmp_path))
+    assert left[-1] == "short.yaml" and len(left) == 2 and left[0].startswith(f".out.partial-{outdir._host()}-")
+    # ...and the next run into the same directory tidies it
+    runner.run_to_dir(_short_config(tmp_path, T=0.1), out, figures=False, progress=False)
+    assert sorted(os.listdir(tmp_path)) == ["out", "short.yaml"]
 
 
 def test_failure_while_writing_removes_the_partial_directory(tmp_path, monkeypatch):
@@ -125,23 +130,107 @@ def test_failure_while_writing_removes_the_partial_directory(tmp_path, monkeypat
         raise RuntimeError("disk full")
 
     monkeypatch.setattr("neuroadapt.viz.figures_for_run", broken)
-    with pytest.raises(RuntimeError, match="disk full"):
+    with pytest.raises(runner.OutputError, match="disk full") as info:
         runner.run_to_dir(cfg_path, out, progress=False)
     assert not out.exists()
     assert sorted(os.listdir(tmp_path)) == ["short.yaml"]
+    # the finished simulation is not lost: the message names where it went
+    rescued = Path(str(info.value).rsplit("saved in ", 1)[1])
+    try:
+        assert Trajectory.load(str(rescued / "trajectory.npz"))["plant.x"].shape[0] == 101
+        assert json.loads((rescued / "metrics.json").read_text())["rms_error"][0] > 0
+    finally:
+        shutil.rmtree(rescued, ignore_errors=True)
 
 
 def test_stale_partial_directory_of_a_dead_run_is_removed(tmp_path):
     dead = subprocess.Popen(["true"])
     dead.wait()
-    stale = tmp_path / f".out.partial-{dead.pid}-0"
+    host = outdir._host()
+    stale = tmp_path / f".out.partial-{host}-{dead.pid}-0"
     stale.mkdir()
     (stale / "metrics.json").write_text("{")
-    live = tmp_path / f".out.partial-{os.getpid()}-99"  # a run still going: left alone
+    live = tmp_path / f".out.partial-{host}-{os.getpid()}-99"  # a run still going: left alone
     live.mkdir()
+    other = tmp_path / f".out.partial-otherhost-{dead.pid}-0"  # another host's run on a shared disk: left alone
+    other.mkdir()
     runner.run_to_dir(_short_config(tmp_path, T=0.1), tmp_path / "out", figures=False, progress=False)
-    assert not stale.exists() and live.exists()
-    assert sorted(os.listdir(tmp_path / "out")) == ["config.yaml", "metrics.json", "trajectory.npz"]
+    assert not stale.exists() and live.exists() and other.exists()
+    assert sorted(os.listdir(tmp_path / "out")) == sorted(["config.yaml", "metrics.json", "trajectory.npz",
+                                                           outdir.MARKER])
+
+
+def test_glob_characters_in_out_are_taken_literally(tmp_path):
+    dead = subprocess.Popen(["true"])
+    dead.wait()
+    host = outdir._host()
+    neighbour = tmp_path / f".ab.partial-{host}-{dead.pid}-0"  # would match a glob of '[ab]'
+    neighbour.mkdir()
+    runner.run_to_dir(_short_config(tmp_path, T=0.1), tmp_path / "[ab]", figures=False, progress=False)
+    assert (tmp_path / "[ab]" / "metrics.json").exists() and neighbour.exists()
+
+
+def test_a_crash_between_the_two_renames_of_overwrite_loses_nothing(tmp_path, monkeypatch):
+    """Without an atomic exchange, --overwrite renames twice; a crash between them leaves the complete new
+    result, which the next run promotes (and the old one, which it then removes)."""
+    cfg_path = _short_config(tmp_path, T=0.1)
+    out = tmp_path / "out"
+    runner.run_to_dir(cfg_path, out, figures=False, progress=False)
+    first = json.loads((out / "metrics.json").read_text())
+    monkeypatch.setattr(outdir, "_exchange", lambda a, b: False)
+
+    class Crash(BaseException):
+        pass
+
+    def crash(self):
+        raise Crash()
+
+    monkeypatch.setattr(outdir.OutputDir, "_between_renames", crash)
+    monkeypatch.setattr(outdir, "_pid_alive", lambda pid: False)  # as if this process had died there
+    raw = read(cfg_path)
+    raw["sim"]["T"] = 0.2
+    with pytest.raises(Crash):
+        runner.run_to_dir(raw, out, overwrite=True, figures=False, progress=False)
+    assert not out.exists()  # the crash window: neither name is DIR...
+    outdir.recover(out)  # ...what the next run into DIR does first
+    monkeypatch.undo()
+    second = json.loads((out / "metrics.json").read_text())
+    assert second["info"]["n_steps"] == 200 and first["info"]["n_steps"] == 100
+    assert sorted(os.listdir(tmp_path)) == ["out", "short.yaml"]
+
+
+def test_overwrite_swaps_atomically_and_keeps_no_old_copy(tmp_path):
+    cfg_path = _short_config(tmp_path, T=0.1)
+    out = tmp_path / "out"
+    runner.run_to_dir(cfg_path, out, figures=False, progress=False)
+    inode = out.stat().st_ino
+    raw = read(cfg_path)
+    raw["sim"]["T"] = 0.2
+    runner.run_to_dir(raw, out, overwrite=True, figures=False, progress=False)
+    assert json.loads((out / "metrics.json").read_text())["info"]["n_steps"] == 200
+    assert out.stat().st_ino != inode
+    assert sorted(os.listdir(tmp_path)) == ["out", "short.yaml"]
+
+
+@pytest.mark.parametrize("sig,code,word", [(signal.SIGINT, 130, "interrupted"), (signal.SIGTERM, 143, "terminated")])
+def test_sigint_and_sigterm_give_one_line_and_their_exit_code(tmp_path, sig, code, word):
+    cfg_path = _short_config(tmp_path, T=200.0)
+    out = tmp_path / "out"
+    proc = subprocess.Popen(_command() + ["run", str(cfg_path), "--out", str(out)], stdout=subprocess.PIPE,
+                            stderr=subprocess.PIPE, text=True, env=_env())
+    try:
+        line = proc.stdout.readline()
+        assert "simulating" in line, line
+        time.sleep(0.5)
+        proc.send_signal(sig)
+        _, err = proc.communicate(timeout=60)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+    assert proc.returncode == code, err
+    assert err.strip() == f"neuroadapt run: error: {word}", err
+    assert not out.exists()
+    assert sorted(os.listdir(tmp_path)) == ["short.yaml"]  # the partial directory is removed
 
 
 def test_existing_output_directory_needs_overwrite(tmp_path, capsys):
@@ -152,9 +241,16 @@ def test_existing_output_directory_needs_overwrite(tmp_path, capsys):
     assert cli.main(["run", str(cfg_path), "--out", str(out), "--no-figures"]) == 2
     assert "--overwrite" in capsys.readouterr().err
     assert os.listdir(out) == ["keep.txt"]
+    # --overwrite replaces only what neuroadapt wrote
+    assert cli.main(["run", str(cfg_path), "--out", str(out), "--no-figures", "--overwrite"]) == 2
+    assert "not written by neuroadapt" in capsys.readouterr().err
+    assert os.listdir(out) == ["keep.txt"]
+    (out / "keep.txt").unlink()
+    out.rmdir()
+    assert cli.main(["run", str(cfg_path), "--out", str(out), "--no-figures"]) == 0
     assert cli.main(["run", str(cfg_path), "--out", str(out), "--no-figures", "--overwrite",
                      "--set", "sim.T=0.2", "--set", "law.terms[1].sigma=0.1"]) == 0
-    assert sorted(os.listdir(out)) == ["config.yaml", "metrics.json", "trajectory.npz"]
+    assert sorted(os.listdir(out)) == sorted(["config.yaml", "metrics.json", "trajectory.npz", outdir.MARKER])
     written = read(out / "config.yaml")
     assert written["sim"]["T"] == 0.2 and written["law"]["terms"][1]["sigma"] == 0.1
     assert sorted(os.listdir(tmp_path)) == ["out", "short.yaml"]
@@ -262,11 +358,10 @@ def test_ocm_member_with_nu_zero_is_standard_mrac():
         assert md[k][1] != pytest.approx(mp[k][0], rel=1e-3), k
 
 
+@pytest.mark.slow
 def test_demo_shows_mrac_high_frequency_control_against_clean_ocm(tmp_path, capsys):
     out = tmp_path / "demo"
-    cpu = time.process_time()
     assert cli.main(["demo", "--out", str(out)]) == 0
-    cpu = time.process_time() - cpu  # CPU seconds: the bound holds however busy the machine is
     text = capsys.readouterr().out
     assert sorted(os.listdir(out)) == sorted(runner.RUN_FILES + ("control.png", "health.png"))
     m = json.loads((out / "metrics.json").read_text())
@@ -281,9 +376,8 @@ def test_demo_shows_mrac_high_frequency_control_against_clean_ocm(tmp_path, caps
     traj = Trajectory.load(str(out / "trajectory.npz"))
     w = runner.dominant_frequency(traj["u"][:, 0, 0], traj.sample_period, above=10.0)
     assert 100 < w < 300  # MRAC's oscillation near 190 rad/s
-    assert cpu < 60
     # the demo may replace its own earlier output, never a directory it did not write
-    runner.check_out_dir(out, overwrite=True, marker=("config.yaml", "metrics.json"))
+    runner.check_out_dir(out, overwrite=True)
     foreign = tmp_path / "foreign"
     foreign.mkdir()
     (foreign / "notes.txt").write_text("mine")

@@ -166,7 +166,8 @@ def test_reference_case_matches_its_specification():
     assert loop.reference(t).item() == pytest.approx(np.sin(1.0) + 0.5 * np.sin(2.6), abs=1e-15)
     assert kw == {"T": 20.0, "dt": 1e-3, "batch": 1, "method": "rk4", "control_period": None, "delay": None,
                   "bound": 1e8, "record_every": 1, "final_window": 0.2, "record": None, "compile": "auto",
-                  "block_size": None}
+                  "block_size": None, "stream_to": None, "stream_chunk": 256, "chunk_steps": None,
+                  "dtype": "float64", "device": "cpu"}
     x0 = loop.initial_state(1)
     assert x0["plant.x"].tolist() == [[1.0, 0.0]] and x0["ref.x_m"].tolist() == [[0.0, 0.0]]
     assert float(x0["ctrl.Theta"].abs().max()) == 0.0

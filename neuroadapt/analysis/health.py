@@ -108,7 +108,8 @@ def window_excitation(phi: np.ndarray, sample_period: float, window: float = 1.0
     W = C[per - 1:].clone()
     W[1:] -= C[:-per]
     G = W / (per * stride)  # (1/w) Σ φφᵀ Δt with w = per·stride·Δt
-    lam = torch.linalg.eigvalsh(G)[..., 0].numpy()
+    # G is positive semi-definite: a negative λ_min is rounding noise (−5e-15 for an unexcited centre), so 0
+    lam = np.maximum(torch.linalg.eigvalsh(G)[..., 0].numpy(), 0.0)
     t_eval = (np.arange(per - 1, n_chunks) + 1) * stride * sample_period
     return t_eval, lam
 

@@ -5,16 +5,24 @@ decimation never changes them); spectral metrics use the recorded signals.
 
 Keys (each a list with one value per batch member):
 
-``rms_error``        √ mean over steps k = 1..N of ‖e_k‖² (full error vector, e = x − x_m)
+``rms_error``        √ mean over steps k = 1..N of ‖e_k‖² (full error vector, e = x − x_m of the *plant's* state:
+                     with an observer in the loop the controller's e = x̂ − x_m is corrected by x − x̂)
 ``max_error``        max over steps of ‖e_k‖
 ``rms_error_final``, ``max_error_final``   the same over the final window (default last 20 %)
 ``control_rms``      √ mean of ‖u_k‖² (command reaching the actuators, per step)
 ``max_control``      max |u|
 ``tv_u``             total variation of u per second, Σ_k ‖u_k − u_{k−1}‖₁ / T
 ``hf_fraction_u``, ``hf_fraction_uad``   fraction of the mean-removed variance above ω_c (FFT)
+``rms_estimation_error``, ``max_estimation_error`` and their ``_final`` versions: the same of x̂ − x, when an
+                     observer estimates the plant state
 ``weight_norm_final``  Frobenius norm of the adapted weights at the end (``ctrl.Theta``, or ``ctrl.W`` and
                        ``ctrl.V*`` together for an all-layer MLP)
 ``diverged``, ``diverged_time``, ``diverged_reason``
+
+A member that diverges is measured up to its divergence: its metrics cover the steps before it was
+frozen, and a member with no step to measure (one that diverged at the first step) reports ``nan``
+(``null`` in ``metrics.json``), never 0.  ``hf_fraction_*`` is ``nan`` when the record is shorter than two
+periods of the cutoff (the spectrum cannot separate it); ``result.info["notes"]`` says so.
 """
 from __future__ import annotations
 
@@ -78,25 +86,35 @@ def compute_metrics(result, hf_cutoff: float = 10.0, weight_name: Optional[str] 
     a = result.accum
     B = len(result.diverged)
     out = {}
-    if bool(a["has_e"]):
-        n = np.maximum(a["n"], 1)
-        nf = np.maximum(a["n_final"], 1)
-        out["rms_error"] = np.sqrt(a["sum_e2"] / n)
-        out["max_error"] = a["max_e"]
-        out["rms_error_final"] = np.where(a["n_final"] > 0, np.sqrt(a["sum_e2_final"] / nf), np.nan)
-        out["max_error_final"] = np.where(a["n_final"] > 0, a["max_e_final"], np.nan)
+    n, nf = a["n"], a["n_final"]
+    for name, key in (("error", "e"), ("estimation_error", "ee")):
+        if not bool(a["has_e"] if key == "e" else a.get("has_est", False)):
+            continue
+        out[f"rms_{name}"] = np.where(n > 0, np.sqrt(a[f"sum_{key}2"] / np.maximum(n, 1)), np.nan)
+        out[f"max_{name}"] = np.where(n > 0, a[f"max_{key}"], np.nan)
+        out[f"rms_{name}_final"] = np.where(nf > 0, np.sqrt(a[f"sum_{key}2_final"] / np.maximum(nf, 1)), np.nan)
+        out[f"max_{name}_final"] = np.where(nf > 0, a[f"max_{key}_final"], np.nan)
     nu = np.maximum(a["n_u"], 1)
-    out["control_rms"] = np.sqrt(a["sum_u2"] / nu)
-    out["max_control"] = a["max_u"]
-    steps = np.maximum(a["n_u"], 1)
-    out["tv_u"] = a["tv_u"] / (steps * float(a["dt"]))
+    measured = a["n_u"] > 0
+    out["control_rms"] = np.where(measured, np.sqrt(a["sum_u2"] / nu), np.nan)
+    out["max_control"] = np.where(measured, a["max_u"], np.nan)
+    out["tv_u"] = np.where(measured, a["tv_u"] / (nu * float(a["dt"])), np.nan)
     traj = result.trajectory
     Ts = traj.sample_period
-    if "u" in traj and traj.t.size > 8:
-        out["hf_fraction_u"] = hf_fraction(traj["u_cmd"] if "u_cmd" in traj else traj["u"], Ts, hf_cutoff,
-                                               hf_t_start)
-    if "u_ad" in traj and traj.t.size > 8:
-        out["hf_fraction_uad"] = hf_fraction(traj["u_ad"], Ts, hf_cutoff, hf_t_start)
+    span = (traj.t.size - 1) * Ts - hf_t_start
+    resolved = traj.t.size > 8 and span >= 2 * (2 * math.pi / hf_cutoff)
+    notes = result.info.setdefault("notes", []) if isinstance(getattr(result, "info", None), dict) else []
+    for key, sig in (("hf_fraction_u", "u_cmd" if "u_cmd" in traj else "u"), ("hf_fraction_uad", "u_ad")):
+        if sig not in traj:
+            continue
+        if resolved:
+            out[key] = hf_fraction(traj[sig], Ts, hf_cutoff, hf_t_start)
+        else:
+            out[key] = np.full(B, np.nan)
+            note = (f"{key}: the record spans {span:.3g} s, shorter than two periods ({4 * math.pi / hf_cutoff:.3g} s) "
+                    f"of the cutoff {hf_cutoff:g} rad/s: not resolved (nan)")
+            if note not in notes:
+                notes.append(note)
     names = [weight_name] if weight_name else [k for k in WEIGHT_NAMES if k in result.final_state]
     names = [k for k in names if k in result.final_state]
     if names:

@@ -34,6 +34,22 @@ class Approximator(nn.Module):
         """Feature vector ``φ(x)``: ``(B, n) -> (B, m)``."""
         raise NotImplementedError
 
+    def check_features(self, dtype: torch.dtype = torch.float64) -> None:
+        """Raise :class:`~neuroadapt.errors.BuildError` unless ``features`` of an ``(1, n_inputs)`` input is
+        ``(1, n_features)``; called by the loop before a run."""
+        from ..errors import BuildError
+
+        if not self.n_inputs:
+            return
+        try:
+            phi = self.features(torch.zeros(1, int(self.n_inputs), dtype=dtype))
+        except Exception as exc:  # noqa: BLE001 - reported with the network's name
+            raise BuildError(f"network ({type(self).__name__}): features() failed on a (1, {self.n_inputs}) input: "
+                             f"{type(exc).__name__}: {str(exc).splitlines()[0] if str(exc) else ''}") from None
+        if tuple(phi.shape) != (1, int(self.n_features)):
+            raise BuildError(f"network ({type(self).__name__}): features() returns shape {tuple(phi.shape)} for a "
+                             f"(1, {self.n_inputs}) input but n_features = {self.n_features}")
+
     def forward(self, x: Tensor, Theta: Tensor) -> Tensor:
         """Network output ``Θᵀ φ(x)``: ``x (B, n)``, ``Theta (B, m, p) or (m, p)`` -> ``(B, p)``."""
         phi = self.features(x)

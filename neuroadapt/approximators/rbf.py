@@ -1,7 +1,7 @@
 """Gaussian radial basis function network and a known-regressor wrapper."""
 from __future__ import annotations
 
-from typing import Callable, Sequence
+from typing import Callable, Optional, Sequence, Union
 
 import torch
 
@@ -49,13 +49,20 @@ class GaussianRBF(Approximator):
     def grid(cls, low: Sequence[float], high: Sequence[float], n: Sequence[int] | int, width=1.0,
              bias: bool = True) -> "GaussianRBF":
         """Centres on the regular grid ``low..high`` with ``n`` points per input (``n`` int or per input)."""
-        low = [float(v) for v in low]
-        high = [float(v) for v in high]
+        low = as_tensor(low, "network.low", ndim=1).tolist()
+        high = as_tensor(high, "network.high", ndim=1).tolist()
         if len(low) != len(high):
             raise ConfigError("network.high", f"needs {len(low)} entries like 'low', got {len(high)}")
-        ns = [int(n)] * len(low) if isinstance(n, (int, float)) else [int(v) for v in n]
-        if len(ns) != len(low) or any(v < 1 for v in ns):
-            raise ConfigError("network.n", f"expected a positive count per input ({len(low)}), got {n!r}")
+        if any(lo >= hi for lo, hi in zip(low, high)):
+            raise ConfigError("network.low", f"must be below high in every input, got low {low} and high {high}")
+
+        def count(v):
+            return isinstance(v, int) and not isinstance(v, bool) and v >= 1
+
+        ns = [n] * len(low) if not isinstance(n, (list, tuple)) else list(n)
+        if len(ns) != len(low) or not all(count(v) for v in ns):
+            raise ConfigError("network.n", f"expected a positive integer count (or one per input, {len(low)}), "
+                                           f"got {n!r}")
         axes = [torch.linspace(lo, hi, k, dtype=torch.float64) for lo, hi, k in zip(low, high, ns)]
         mesh = torch.meshgrid(*axes, indexing="ij")
         centres = torch.stack([m.reshape(-1) for m in mesh], dim=1)
@@ -109,7 +116,9 @@ class PlantRegressor(KnownRegressor):
 
 
 @register("network", "rbf")
-def rbf(centres=None, low=None, high=None, n=None, width=1.0, bias: bool = True) -> GaussianRBF:
+def rbf(centres: Optional[Sequence[Sequence[float]]] = None, low: Optional[Sequence[float]] = None,
+        high: Optional[Sequence[float]] = None, n: Union[int, Sequence[int], None] = None, width=1.0,
+        bias: bool = True) -> GaussianRBF:
     """Gaussian RBF network from explicit ``centres`` (M, n) or a grid ``low``/``high``/``n`` per input."""
     if centres is not None:
         if low is not None or high is not None or n is not None:

@@ -19,6 +19,7 @@ import copy
 import importlib
 import inspect
 import math
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Callable, Dict, List, Mapping, Optional, Tuple
 
@@ -50,6 +51,29 @@ def _is_number(v) -> bool:
     return isinstance(v, (int, float)) and not isinstance(v, bool)
 
 
+def _int_array(v) -> bool:
+    if isinstance(v, int) and not isinstance(v, bool):
+        return True
+    return isinstance(v, list) and bool(v) and all(_int_array(x) for x in v)
+
+
+def _check_numbers(field: str, v) -> None:
+    """Every number in ``v`` finite; every nested list of numbers rectangular (not ragged)."""
+    if isinstance(v, float) and not math.isfinite(v):
+        raise ConfigError(field, f"must be finite, got {v}")
+    if isinstance(v, list):
+        for i, x in enumerate(v):
+            _check_numbers(field, x)
+        rows = [x for x in v if isinstance(x, list)]
+        if rows and (len(rows) != len(v) or len({len(r) for r in rows}) > 1) \
+                and _is_numeric_array(v):
+            lens = [len(x) if isinstance(x, list) else "a number" for x in v]
+            raise ConfigError(field, f"ragged array: rows of lengths {_show(lens)}")
+    elif isinstance(v, dict):
+        for k, x in v.items():
+            _check_numbers(f"{field}.{k}", x)
+
+
 def _is_numeric_array(v) -> bool:
     if _is_number(v):
         return True
@@ -59,8 +83,9 @@ def _is_numeric_array(v) -> bool:
 
 
 def _show(v) -> str:
-    s = repr(v)
-    return s if len(s) <= 80 else s[:77] + "..."
+    from ..sim.spec import show
+
+    return show(v)
 
 
 def _kind_of(v) -> str:
@@ -68,13 +93,9 @@ def _kind_of(v) -> str:
             type(None): "null"}.get(type(v), type(v).__name__)
 
 
-def _ann_kind(ann) -> Optional[str]:
-    """What an annotation asks for: bool, int, float, str, array, callable, or None (no opinion)."""
-    if ann is _EMPTY:
-        return None
-    if isinstance(ann, type):
-        return {bool: "bool", int: "int", float: "float", str: "str"}.get(ann)
-    s = str(ann).replace(" ", "")
+def _ann_kind_text(s: str) -> Optional[str]:
+    """:func:`_ann_kind` of an annotation left as text (one ``get_type_hints`` could not evaluate)."""
+    s = s.replace(" ", "")
     if s.startswith("Optional[") and s.endswith("]"):
         s = s[len("Optional["):-1]
     parts = [p for p in s.split("|") if p not in ("None", "NoneType")]
@@ -92,6 +113,56 @@ def _ann_kind(ann) -> Optional[str]:
     if parts and all(q or p in ("float", "int") for p, q in zip(parts, seq)):
         return "array"
     return None
+
+
+def _ann_kind(ann) -> Optional[str]:
+    """What an annotation asks for: ``bool``, ``int``, ``float``, ``str``, ``array`` (a number or nested
+    numbers), ``int_array`` (an integer or a list of them), ``list`` (of numbers), ``int_list``,
+    ``callable``, or ``None`` (no opinion).  ``ann`` is a ``typing`` object from
+    :func:`typing.get_type_hints` (or, failing that, the annotation's text)."""
+    import collections.abc
+    import types as _types
+    import typing
+
+    if ann is _EMPTY or ann is None or ann is type(None):
+        return None
+    if isinstance(ann, str):
+        return _ann_kind_text(ann)
+    if ann in (bool, int, float, str):
+        return ann.__name__
+    origin, args = typing.get_origin(ann), typing.get_args(ann)
+    if origin is typing.Union or (hasattr(_types, "UnionType") and origin is _types.UnionType):
+        kinds = {_ann_kind(a) for a in args if a is not type(None)}
+        if None in kinds or not kinds:
+            return None
+        for kind, allowed in (("bool", {"bool"}), ("str", {"str"}), ("int", {"int"}), ("float", {"int", "float"}),
+                              ("int_array", {"int", "int_list"}), ("callable", {"callable"}),
+                              ("int_list", {"int_list"}), ("list", {"list", "int_list"}),
+                              ("array", {"int", "float", "list", "int_list", "array", "int_array"})):
+            if kinds <= allowed:
+                return kind
+        return None
+    if origin in (list, tuple, collections.abc.Sequence):
+        elem = _ann_kind(args[0]) if args else None
+        if elem in ("int", "int_list"):
+            return "int_list"
+        if elem in ("float", "list", "array", "int_array"):
+            return "list"
+        return None
+    if origin is collections.abc.Callable or ann is typing.Callable:
+        return "callable"
+    return None
+
+
+def _hints(obj) -> Dict[str, Any]:
+    """Evaluated annotations of a class's ``__init__`` or a factory (``{}`` when they cannot be evaluated)."""
+    import typing
+
+    target = obj.__init__ if inspect.isclass(obj) else obj
+    try:
+        return typing.get_type_hints(target)
+    except Exception:  # noqa: BLE001 - names only importable under TYPE_CHECKING: fall back to the text
+        return {}
 
 
 def _allows_none(ann, default) -> bool:
@@ -127,6 +198,11 @@ def check_value(field: str, value: Any, ann=_EMPTY, default=_EMPTY) -> None:
                                  f"({_kind_of(value)})")
     if kind == "list" and not (isinstance(value, list) and _is_numeric_array(value)):
         raise ConfigError(field, f"expected a list of numbers, got {_show(value)} ({_kind_of(value)})")
+    if kind in ("int_array", "int_list"):
+        ints = _int_array(value)
+        if not ints or (kind == "int_list" and not isinstance(value, list)):
+            raise ConfigError(field, f"expected {'an integer or ' if kind == 'int_array' else ''}a list of integers, "
+                                     f"got {_show(value)} ({_kind_of(value)})")
     if kind == "callable" and not (isinstance(value, str) and ":" in value):
         raise ConfigError(field, f"expected an import path 'module:function', got {_show(value)}")
 
@@ -156,19 +232,20 @@ def describe_entry(obj: Callable) -> str:
 
 
 def import_object(path: str, field: str) -> Any:
-    """The object named by ``"package.module:attr"`` (dotted attributes allowed after the colon)."""
-    mod, _, attr = path.partition(":")
-    if not mod or not attr:
-        raise ConfigError(field, f"expected an import path 'module:name', got {path!r}")
-    try:
-        obj = importlib.import_module(mod)
-    except ImportError as exc:
-        raise ConfigError(field, f"cannot import module {mod!r} of {path!r}: {exc}") from None
-    for part in attr.split("."):
-        try:
-            obj = getattr(obj, part)
-        except AttributeError:
-            raise ConfigError(field, f"module {mod!r} has no attribute {attr!r} (from {path!r})") from None
+    """The function named by ``"package.module:function"`` for a callable parameter (``fn: ...``).
+
+    Only a plain Python function defined outside the standard library is accepted (``os:system``,
+    ``shutil:rmtree`` or a builtin are refused before anything is called); see
+    :func:`neuroadapt.registry.import_path` for the path rules.
+    """
+    import sys
+    import types
+
+    obj = registry.import_path(path, field)
+    module = (getattr(obj, "__module__", None) or "").split(".")[0]
+    if not isinstance(obj, types.FunctionType) or module in sys.stdlib_module_names or module == "builtins":
+        raise ConfigError(field, f"{path!r} is not a Python function of your own module (standard-library and "
+                                 f"builtin callables are refused)")
     return obj
 
 
@@ -194,6 +271,7 @@ def _resolve_block(kind: str, spec, path: str, injected: Tuple[str, ...] = ()) -
     tname = spec["type"]
     obj = registry.lookup(kind, tname, field=f"{path}.type")
     params, var_kw = _signature(obj)
+    hints = _hints(obj)
     out = {"type": tname}
     for k in spec:
         if k == "type":
@@ -208,11 +286,13 @@ def _resolve_block(kind: str, spec, path: str, injected: Tuple[str, ...] = ()) -
     for name, p in params.items():
         if name in injected:
             continue
-        if name in spec and _nested(spec[name]) and _ann_kind(p.annotation) is None:
+        ann = hints.get(name, p.annotation)
+        if name in spec and _nested(spec[name]) and _ann_kind(ann) is None:
             out[name] = _map_nested(spec[name], f"{path}.{name}",
                                     lambda v, f: _resolve_block(kind, v, f, injected))
         elif name in spec:
-            check_value(f"{path}.{name}", spec[name], p.annotation, p.default)
+            _check_numbers(f"{path}.{name}", spec[name])
+            check_value(f"{path}.{name}", spec[name], ann, p.default)
             out[name] = copy.deepcopy(spec[name])
         elif p.default is _EMPTY:
             raise ConfigError(f"{path}.{name}", f"required by {kind} {tname!r} but not given")
@@ -222,6 +302,7 @@ def _resolve_block(kind: str, spec, path: str, injected: Tuple[str, ...] = ()) -
                 out[name] = d
     for k in spec:  # extra keys accepted by **kwargs
         if k not in out and k != "type" and k not in params:
+            _check_numbers(f"{path}.{k}", spec[k])
             out[k] = copy.deepcopy(spec[k])
     return out
 
@@ -281,6 +362,10 @@ def _resolve_law(spec) -> dict:
     if not _is_numeric_array(G):
         raise ConfigError("law.Gamma", f"expected a number or a (nested) list of numbers, got {_show(G)} "
                                        f"({_kind_of(G)})")
+    _check_numbers("law.Gamma", G)
+    if G == [] or (isinstance(G, list) and any(x == [] for x in G)):
+        raise ConfigError("law.Gamma", "is an empty list; give a number, one per member, or an (m, m) positive "
+                                       "definite matrix")
     out["Gamma"] = copy.deepcopy(G)
     terms = spec.get("terms", copy.deepcopy(LAW_DEFAULT_TERMS))
     if not isinstance(terms, list) or not terms:
@@ -301,6 +386,7 @@ def _resolve_law(spec) -> dict:
                                                         f"{', '.join(dz_params)}")
         for name, p in dz_params.items():
             if name in dz:
+                _check_numbers(f"law.dead_zone.{name}", dz[name])
                 check_value(f"law.dead_zone.{name}", dz[name], p.annotation, p.default)
                 res[name] = dz[name]
             elif p.default is _EMPTY:
@@ -314,89 +400,66 @@ def _resolve_law(spec) -> dict:
     return out
 
 
-def _sim_defaults() -> Dict[str, inspect.Parameter]:
-    from ..analysis.metrics import compute_metrics
-    from ..sim.loop import ClosedLoop
+#: Keys of the ``sim`` section besides the fields of the spec objects, with their defaults.
+ANALYSIS_KEYS = {"hf_cutoff": 10.0, "health_window": 1.0}
 
-    p = _signature(ClosedLoop.simulate)[0]
-    keys = ("T", "dt", "method", "batch", "control_period", "delay", "bound", "record_every", "final_window",
-            "record", "compile", "block_size")
-    out = {k: p[k] for k in keys}
-    out["hf_cutoff"] = _signature(compute_metrics)[0]["hf_cutoff"]
-    out["health_window"] = inspect.Parameter("health_window", inspect.Parameter.KEYWORD_ONLY, default=1.0)
+
+def sim_keys() -> Dict[str, Any]:
+    """Every key of a config's ``sim`` section with its default (``_EMPTY`` when required), in order:
+    the fields of :class:`~neuroadapt.sim.spec.SimSpec`, :class:`~neuroadapt.sim.spec.Recording` and
+    :class:`~neuroadapt.sim.spec.EngineOptions`, then the metric options."""
+    from dataclasses import MISSING, fields
+
+    from ..sim.spec import EngineOptions, Recording, SimSpec
+
+    out: Dict[str, Any] = {}
+    for cls in (SimSpec, Recording, EngineOptions):
+        for f in fields(cls):
+            out[f.name] = _EMPTY if f.default is MISSING else f.default
+    out["dtype"] = "float64"
+    out.update(ANALYSIS_KEYS)
     return out
 
 
 def _resolve_sim(spec) -> dict:
-    from ..sim.integrators import STEPPERS
+    """Check the ``sim`` section through the spec objects (the checks :meth:`ClosedLoop.simulate`
+    makes, with the same messages) and fill its defaults."""
+    from ..sim.spec import split_options
 
     spec = _as_mapping(spec, "sim")
-    params = _sim_defaults()
+    keys = sim_keys()
     for k in spec:
-        if k not in params:
-            raise ConfigError(f"sim.{k}", f"unknown key (value {_show(spec[k])}); sim takes: {', '.join(params)}")
+        if k not in keys:
+            raise ConfigError(f"sim.{k}", f"unknown key (value {_show(spec[k])}); sim takes: {', '.join(keys)}")
     out = {}
-    for k, p in params.items():
+    for k, d in keys.items():
         if k in spec:
             out[k] = copy.deepcopy(spec[k])
-        elif k in ("T", "dt"):
+        elif d is _EMPTY:
             raise ConfigError(f"sim.{k}", f"required ({'final time' if k == 'T' else 'integration step'}, s)")
         elif k == "batch":
             out[k] = None  # worked out from the per-member values
         else:
-            out[k] = _yaml.plain(p.default)
-
-    def pos(k, allow_none=False):
-        v = out[k]
-        if v is None and allow_none:
-            return
-        if not _is_number(v) or not math.isfinite(v) or v <= 0:
-            raise ConfigError(f"sim.{k}", f"must be a number > 0, got {_show(v)}")
-
-    pos("T")
-    pos("dt")
-    if out["dt"] > out["T"]:
-        raise ConfigError("sim.dt", f"dt = {out['dt']} is larger than T = {out['T']}")
-    if out["method"] not in STEPPERS:
-        raise ConfigError("sim.method", f"must be one of {', '.join(sorted(STEPPERS))}, got {_show(out['method'])}")
-    b = out["batch"]
-    if b is not None and (not isinstance(b, int) or isinstance(b, bool) or b < 1):
-        raise ConfigError("sim.batch", f"must be an integer >= 1, got {_show(b)}")
-    pos("control_period", allow_none=True)
-    if out["control_period"] is not None:
-        ratio = out["control_period"] / out["dt"]
-        if round(ratio) < 1 or abs(ratio - round(ratio)) > 1e-6 * max(1.0, ratio):
-            raise ConfigError("sim.control_period", f"must be a positive integer multiple of dt = {out['dt']}, "
-                                                    f"got {out['control_period']}")
-    d = out["delay"]
-    if d is not None:
-        if not _is_numeric_array(d) or np.ndim(d) > 1:
-            raise ConfigError("sim.delay", f"expected a delay in seconds or one per batch member, got {_show(d)}")
-        arr = np.asarray(d, dtype=float)
-        if (arr < 0).any() or not np.isfinite(arr).all():
-            raise ConfigError("sim.delay", f"delays must be finite and >= 0, got {_show(d)}")
-    pos("bound")
+            out[k] = _yaml.plain(d)
+    if isinstance(out["dtype"], str) is False or out["dtype"] not in ("float64", "float32"):
+        raise ConfigError("sim.dtype", f"must be float64 or float32, got {_show(out['dtype'])}")
+    if not isinstance(out["device"], str):
+        raise ConfigError("sim.device", f"expected a device name such as 'cpu' or 'cuda:0', got {_show(out['device'])}")
+    opts = dict(out, batch=1 if out["batch"] is None else out["batch"])
+    if out["batch"] is not None or not isinstance(out["delay"], list):
+        sim, _, _ = split_options(opts)
+    else:  # per-member delays set the batch: their count is checked against it in _resolve_batch
+        sim, _, _ = split_options(dict(opts, batch=len(out["delay"]) or 1))
+    if sim.horizon != out["T"]:
+        out["T"] = sim.horizon  # the time the run covers: round(T / dt) steps of dt (see SimSpec)
     re_ = out["record_every"]
-    if not isinstance(re_, int) or isinstance(re_, bool) or re_ < 1:
-        raise ConfigError("sim.record_every", f"must be an integer >= 1, got {_show(re_)}")
-    fw = out["final_window"]
-    if not _is_number(fw) or not (0 < fw <= 1):
-        raise ConfigError("sim.final_window", f"must be a fraction in (0, 1], got {_show(fw)}")
-    pos("hf_cutoff")
+    hf = out["hf_cutoff"]
+    if not _is_number(hf) or not math.isfinite(hf) or hf <= 0:
+        raise ConfigError("sim.hf_cutoff", f"must be a number > 0, got {_show(hf)}")
     nyq = math.pi / (out["dt"] * re_)
-    if out["hf_cutoff"] >= nyq:
+    if hf >= nyq:
         raise ConfigError("sim.record_every", f"recording every {re_} step(s) of {out['dt']} s resolves up to "
-                                              f"{nyq:.4g} rad/s, not the hf_cutoff {out['hf_cutoff']} rad/s; "
-                                              f"record more often")
-    rec = out["record"]
-    if rec is not None and (not isinstance(rec, list) or not all(isinstance(r, str) for r in rec)):
-        raise ConfigError("sim.record", f"expected a list of signal names, got {_show(rec)}")
-    if out["compile"] not in ("auto", True, False):
-        raise ConfigError("sim.compile", f"must be 'auto', true or false, got {_show(out['compile'])}")
-    bs = out["block_size"]
-    if bs is not None and (isinstance(bs, bool) or not isinstance(bs, int) or bs < 0):
-        raise ConfigError("sim.block_size", f"must be an integer >= 0 (0: the batch as one kernel) or null for "
-                                            f"the default, got {_show(bs)}")
+                                              f"{nyq:.4g} rad/s, not the hf_cutoff {hf} rad/s; record more often")
     hw = out["health_window"]
     if hw is not None and (not _is_number(hw) or not math.isfinite(hw) or hw <= 0):
         raise ConfigError("sim.health_window", f"must be a window in seconds > 0, or null for no adaptation-health "
@@ -429,6 +492,22 @@ def _member_sizes(cfg: dict) -> List[Tuple[str, int]]:
     add("controller.Theta0", cfg["controller"].get("Theta0"), 3)
     add("sim.delay", cfg["sim"].get("delay"), 1)
     return sizes
+
+
+def member_values(cfg: dict) -> Dict[str, list]:
+    """Each member's own value of every per-member field of a resolved config:
+    ``{"law.Gamma": [Γ_0, …, Γ_{B−1}], "plant.x0": [[…], …], …}`` (a field given once for all members is
+    not listed: it is in the config)."""
+    B = int(cfg["sim"]["batch"])
+    out: Dict[str, list] = {}
+    for fld, n in _member_sizes(cfg):
+        if n != B or B == 1:
+            continue
+        value = cfg
+        for part in fld.replace("]", "").replace("[", ".").split("."):
+            value = value[int(part)] if isinstance(value, list) else value[part]
+        out[fld] = copy.deepcopy(list(value))
+    return out
 
 
 def _resolve_batch(cfg: dict) -> None:
@@ -537,12 +616,13 @@ def _construct(kind: str, spec: dict, path: str, inject: Optional[dict] = None):
     inject = inject or {}
     obj = registry.lookup(kind, spec["type"], field=f"{path}.type")
     params, _ = _signature(obj)
+    hints = _hints(obj)
     kwargs = {}
     for k, v in spec.items():
         if k == "type":
             continue
         p = params.get(k)
-        if isinstance(v, str) and ":" in v and p is not None and (_ann_kind(p.annotation) == "callable"
+        if isinstance(v, str) and ":" in v and p is not None and (_ann_kind(hints.get(k, p.annotation)) == "callable"
                                                                    or k == "fn"):
             v = import_object(v, f"{path}.{k}")
         elif _nested(v) and (p is None or _ann_kind(p.annotation) is None):
@@ -594,9 +674,17 @@ def _build_law(spec: dict):
 
 def sim_kwargs(cfg: dict) -> dict:
     """Keyword arguments of :meth:`ClosedLoop.simulate` from a resolved config's ``sim`` section."""
+    from ..sim.spec import EngineOptions, Recording, SimSpec, spec_fields
+
     s = cfg["sim"]
-    return {k: s[k] for k in ("T", "dt", "batch", "method", "control_period", "delay", "bound", "record_every",
-                              "final_window", "record", "compile", "block_size")}
+    return {k: s[k] for cls in (SimSpec, Recording, EngineOptions) for k in spec_fields(cls)}
+
+
+def run_specs(cfg: dict):
+    """``(SimSpec, Recording, EngineOptions)`` of a resolved config (checked when made)."""
+    from ..sim.spec import split_options
+
+    return split_options(cfg["sim"])
 
 
 def metrics_kwargs(cfg: dict) -> dict:
@@ -619,9 +707,45 @@ def build(config):
         ``T, dt, batch, method, control_period, delay, bound, record_every, final_window, record``,
         for ``loop.simulate(**sim_kwargs)``.
     """
+    cfg = resolve(config)
+    return build_resolved(cfg), sim_kwargs(cfg)
+
+
+@dataclass(frozen=True)
+class Experiment:
+    """A config resolved once and built once: what ``neuroadapt run`` simulates.
+
+    Attributes
+    ----------
+    config : dict
+        The resolved config (:func:`resolve`).
+    loop : ClosedLoop
+    spec, recording, engine : SimSpec, Recording, EngineOptions
+        The run options of its ``sim`` section, checked.
+    """
+
+    config: dict
+    loop: Any
+    spec: Any
+    recording: Any
+    engine: Any
+
+    def run(self, progress: Optional[bool] = None, recording=None):
+        """Simulate (``recording`` replaces the config's :class:`Recording` when given)."""
+        return self.loop.run(self.spec, recording or self.recording, self.engine, progress=progress)
+
+
+def prepare(config) -> Experiment:
+    """Resolve, check and build a config once (raises :class:`ConfigError` naming the field)."""
+    cfg = resolve(config)
+    spec, recording, engine = run_specs(cfg)
+    return Experiment(cfg, build_resolved(cfg), spec, recording, engine)
+
+
+def build_resolved(cfg: dict):
+    """The :class:`ClosedLoop` of a config already resolved by :func:`resolve`."""
     from ..sim.loop import ClosedLoop
 
-    cfg = resolve(config)
     plant = _construct("plant", cfg["plant"], "plant")
     inject = {"plant": plant}
     if "network" in cfg:
@@ -643,11 +767,10 @@ def build(config):
     actuators = [_construct("actuator", a, f"actuators[{i}]", {"plant": plant})
                  for i, a in enumerate(cfg.get("actuators", []))]
     try:
-        loop = ClosedLoop(plant, controller, reference=reference, ref_model=ref_model, observer=observer,
+        return ClosedLoop(plant, controller, reference=reference, ref_model=ref_model, observer=observer,
                           actuators=actuators or None)
     except ConfigError as exc:
         raise _rekey_bind_error(exc, cfg) from None
-    return loop, sim_kwargs(cfg)
 
 
 def _rekey_bind_error(exc: ConfigError, cfg: dict) -> ConfigError:

@@ -71,6 +71,9 @@ class MRAC(Controller):
         if self._K_x is None or self._K_r is None:
             K_x, K_r = model_matching_gains(A, B, A_m, B_m)
         if self._K_x is not None:
+            if self._K_x.numel() != m_in * n:
+                raise ConfigError("controller.K_x", f"expected {m_in * n} entries ({m_in} x {n}: inputs x states), "
+                                                    f"got shape {tuple(self._K_x.shape)}")
             K_x = self._K_x.reshape(m_in, n)
             res = (A - B @ K_x - A_m).abs().max().item()
             if res > 1e-9:

@@ -165,6 +165,9 @@ class AdaptiveLaw:
             if not isinstance(t, LawTerm):
                 raise ConfigError(f"law.terms[{i}]", f"expected a LawTerm, got {t!r}")
         G = as_tensor(Gamma, "law.Gamma")
+        if G.numel() == 0:
+            raise ConfigError("law.Gamma", f"is empty (shape {tuple(G.shape)}); give a number, one per member, or "
+                                           f"an (m, m) positive definite matrix")
         if G.ndim == 0:
             if G.item() <= 0:
                 raise ConfigError("law.Gamma", f"must be > 0, got {G.item()!r}")
@@ -186,6 +189,17 @@ class AdaptiveLaw:
         self.dead_zone = dead_zone
         self.const: Dict[str, Tensor] = {}
         self._bound = False
+
+    def check_batch(self, batch: int) -> None:
+        """Raise :class:`ConfigError` unless every per-member value (Γ, the terms' σ, μ, ν…) has 1 or
+        ``batch`` entries; called by the loop before a run of ``batch`` members."""
+        if self.gamma_kind in ("member", "member_matrix") and self.Gamma.shape[0] not in (1, batch):
+            raise ConfigError("law.Gamma", f"has {self.Gamma.shape[0]} per-member values but the batch is {batch}")
+        for i, t in enumerate(self.terms):
+            for name, v in vars(t).items():
+                if isinstance(v, Tensor) and v.ndim == 3 and v.shape[1:] == (1, 1) and v.shape[0] not in (1, batch):
+                    raise ConfigError(f"law.terms[{i}].{name}", f"has {v.shape[0]} per-member values but the batch "
+                                                                f"is {batch}")
 
     # ---------------------------------------------------------------- binding
     @property

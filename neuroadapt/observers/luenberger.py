@@ -40,6 +40,9 @@ def place_observer_gain(A, C, poles) -> Tensor:
     n = A.shape[0]
     if poles.size != n:
         raise ConfigError("observer.poles", f"expected {n} poles, got {poles.size}: {poles.tolist()}")
+    if (poles.real >= 0).any():
+        raise ConfigError("observer.poles", f"must all have negative real parts (the estimation error decays as "
+                                            f"exp(pole t)), got {poles.tolist()}")
     O = np.vstack([C @ np.linalg.matrix_power(A, k) for k in range(n)])
     if np.linalg.matrix_rank(O) < n:
         raise BuildError(f"observer: (A, C) is not observable (rank of the observability matrix "

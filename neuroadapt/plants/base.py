@@ -40,7 +40,7 @@ class Plant(Block):
         if x0 is None:
             x0 = [0.0] * self.n_states
         x0 = as_tensor(x0, "plant.x0")
-        if x0.shape[-1] != self.n_states or x0.ndim not in (1, 2):
+        if x0.ndim not in (1, 2) or x0.shape[-1] != self.n_states:
             raise ConfigError("plant.x0", f"expected {self.n_states} entries (or a (B, {self.n_states}) array), "
                                           f"got shape {tuple(x0.shape)}")
         self.register_buffer("x0", x0)

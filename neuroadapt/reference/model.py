@@ -37,6 +37,9 @@ class ReferenceModel(Block):
             raise ConfigError("ref_model.B_m", f"expected {A_m.shape[0]} rows, got shape {tuple(B_m.shape)}")
         self.n = A_m.shape[0]
         x_m0 = torch.zeros(self.n, dtype=torch.float64) if x_m0 is None else as_tensor(x_m0, "ref_model.x_m0")
+        if x_m0.ndim not in (1, 2) or x_m0.shape[-1] != self.n:
+            raise ConfigError("ref_model.x_m0", f"expected {self.n} entries (or a (B, {self.n}) array), got shape "
+                                                f"{tuple(x_m0.shape)}")
         self.register_buffer("A_m", A_m)
         self.register_buffer("B_m", B_m)
         self.register_buffer("x_m0", x_m0)

@@ -53,7 +53,8 @@ Tensor = torch.Tensor
 #: Divergence reason codes recorded per member.
 REASONS = {0: "", 1: "non-finite state", 2: "plant state exceeded bound"}
 
-ACC_NAMES = ("sum_e2", "max_e", "sum_e2_final", "max_e_final", "n", "n_final", "sum_u2", "max_u", "tv_u", "n_u")
+ACC_NAMES = ("sum_e2", "max_e", "sum_e2_final", "max_e_final", "n", "n_final", "sum_u2", "max_u", "tv_u", "n_u",
+             "sum_ee2", "max_ee", "sum_ee2_final", "max_ee_final")
 
 _WARNED: set = set()
 
@@ -101,6 +102,11 @@ class RunPlan:
     k_final: int
     has_e: bool
     p_u: int
+    #: how the tracking error is formed: ``"e"`` (the controller's ``e``, no observer) or ``"e+x-xhat"``
+    #: (an observer in the loop: the controller's ``e`` is of the estimate, ``e + x − x̂`` is of the plant)
+    track: str = "e"
+    #: an observer estimates the plant state: accumulate the estimation error ``x̂ − x`` too
+    has_est: bool = False
     rec_states: List[Tuple[str, bool]] = field(default_factory=list)  # (key, as_norm)
     rec_sig: List[str] = field(default_factory=list)
     rec_shapes: Dict[str, Tuple[tuple, torch.dtype]] = field(default_factory=dict)
@@ -193,18 +199,20 @@ class StepProgram:
         P = self.plan
         B = P.B
         m = mask.to(P.dtype)
+        g1 = k >= 1
+        gf = _and(g1, k >= (P.k_final if k_final is None else k_final))
         if P.has_e:
-            e2 = sig["e"].reshape(B, -1).pow(2).sum(1)
-            en = e2.sqrt()
-            g1 = k >= 1
-            gf = _and(g1, k >= (P.k_final if k_final is None else k_final))
-            acc["sum_e2"] = _where(g1, acc["sum_e2"] + m * e2, acc["sum_e2"])
+            e = sig["e"] if P.track == "e" else sig["e"] + (sig["x"] - sig["xhat"])
+            e2 = e.reshape(B, -1).pow(2).sum(1)
+            self._accumulate_error(acc, "e", e2, g1, gf, m, mask)
             acc["n"] = _where(g1, acc["n"] + m, acc["n"])
-            acc["max_e"] = _where(g1, torch.where(mask, torch.maximum(acc["max_e"], en), acc["max_e"]), acc["max_e"])
-            acc["sum_e2_final"] = _where(gf, acc["sum_e2_final"] + m * e2, acc["sum_e2_final"])
             acc["n_final"] = _where(gf, acc["n_final"] + m, acc["n_final"])
-            acc["max_e_final"] = _where(gf, torch.where(mask, torch.maximum(acc["max_e_final"], en),
-                                                        acc["max_e_final"]), acc["max_e_final"])
+        if P.has_est:
+            ee2 = (sig["xhat"] - sig["x"]).reshape(B, -1).pow(2).sum(1)
+            self._accumulate_error(acc, "ee", ee2, g1, gf, m, mask)
+            if not P.has_e:
+                acc["n"] = _where(g1, acc["n"] + m, acc["n"])
+                acc["n_final"] = _where(gf, acc["n_final"] + m, acc["n_final"])
         if u_applied is not None:
             uu = u_applied.reshape(B, -1)
             acc["sum_u2"] = acc["sum_u2"] + m * uu.pow(2).sum(1)
@@ -214,6 +222,17 @@ class StepProgram:
             acc["tv_u"] = _where(g1, acc["tv_u"] + m * (uu - u_prev).abs().sum(1), acc["tv_u"])
             return uu
         return u_prev
+
+    @staticmethod
+    def _accumulate_error(acc, name: str, e2, g1, gf, m, mask) -> None:
+        """Sum and max of ``‖e‖²`` / ``‖e‖`` over steps ``k >= 1`` and over the final window."""
+        en = e2.sqrt()
+        s, mx = f"sum_{name}2", f"max_{name}"
+        acc[s] = _where(g1, acc[s] + m * e2, acc[s])
+        acc[mx] = _where(g1, torch.where(mask, torch.maximum(acc[mx], en), acc[mx]), acc[mx])
+        acc[s + "_final"] = _where(gf, acc[s + "_final"] + m * e2, acc[s + "_final"])
+        acc[mx + "_final"] = _where(gf, torch.where(mask, torch.maximum(acc[mx + "_final"], en),
+                                                    acc[mx + "_final"]), acc[mx + "_final"])
 
     # ------------------------------------------------------------------ the step
     def step(self, k, k0, c: Dict[str, Tensor]) -> Dict[str, Tensor]:

@@ -50,11 +50,83 @@ from .block import Block, Signals, StateDecl, batched
 from .engine import ACC_NAMES, REASONS, RunPlan, StepProgram, compile_available, compiled_runner, warn_once
 from .integrators import STEPPERS
 from .recorder import make_recorder
+from .spec import EngineOptions, Recording, SimSpec, show, spec_fields
 from .trajectory import Trajectory
 
 Tensor = torch.Tensor
 #: Per-member states larger than this are recorded as their Frobenius norm unless asked for by name.
 RECORD_FULL_MAX = 16
+
+
+_SKIP = (type, types.FunctionType, types.MethodType, types.ModuleType, types.BuiltinFunctionType,
+         str, bytes, int, float, complex, bool, torch.dtype, torch.device)
+_HIDDEN = ("_modules", "_buffers", "_parameters")
+
+
+def _children(obj):
+    if isinstance(obj, dict):
+        return list(obj.items()), obj.__setitem__
+    if isinstance(obj, list):
+        return list(enumerate(obj)), obj.__setitem__
+    if hasattr(obj, "__dict__") and not isinstance(obj, _SKIP):
+        d = vars(obj)
+        return list(d.items()), d.__setitem__
+    return [], None
+
+
+def _walk_tensors(root, prefix: str, max_depth: int = 8):
+    """``(dotted path, setter, key, tensor)`` for every tensor reachable from ``root`` through
+    attributes, dicts and lists (module internals ``_modules``/``_buffers``/``_parameters`` left out of
+    the path: ``controller.network.centres``)."""
+    seen: set = set()
+    stack = [(root, prefix, 0)]
+    while stack:
+        obj, path, depth = stack.pop()
+        if depth > max_depth or id(obj) in seen or isinstance(obj, _SKIP):
+            continue
+        seen.add(id(obj))
+        items, setter = _children(obj)
+        for key, v in items:
+            sub = path if key in _HIDDEN else (f"{path}[{key}]" if isinstance(key, int) else f"{path}.{key}")
+            if isinstance(v, torch.Tensor):
+                yield sub, setter, key, v
+            else:
+                stack.append((v, sub, depth + 1))
+
+
+def _walk_objects(root, max_depth: int = 8):
+    """Every non-tensor object reachable from ``root`` (``root`` first)."""
+    seen: set = set()
+    stack = [(root, 0)]
+    while stack:
+        obj, depth = stack.pop()
+        if depth > max_depth or id(obj) in seen or isinstance(obj, (_SKIP, torch.Tensor)):
+            continue
+        seen.add(id(obj))
+        yield obj
+        items, _ = _children(obj)
+        stack.extend((v, depth + 1) for _, v in items)
+
+
+def _spec_from(cls, obj, given: dict, name: str):
+    """``obj`` (a spec object) or one built from the keyword shorthands in ``given``; both at once is an
+    error unless the shorthands are left at their defaults."""
+    from dataclasses import MISSING, fields
+
+    names = spec_fields(cls)
+    if obj is None:
+        for k in ("T", "dt"):
+            if k in names and given[k] is None:
+                raise ConfigError(f"sim.{k}", f"required ({'final time' if k == 'T' else 'integration step'}, s)")
+        return cls(**{k: given[k] for k in names if not (given[k] is None and k in ("T", "dt"))})
+    if not isinstance(obj, cls):
+        raise ConfigError(name, f"expected a {cls.__name__}, got {show(obj)}")
+    for f in fields(cls):
+        v, d = given[f.name], (None if f.default is MISSING else f.default)
+        if v is d or (isinstance(v, (str, int, float, bool)) and v == d and type(v) is type(d)):
+            continue
+        raise ConfigError(name, f"give {f.name} in the {cls.__name__} or as a keyword, not both")
+    return obj
 
 
 @dataclass
@@ -211,6 +283,68 @@ class ClosedLoop:
                 sig.update(blk.output(t, per[slot], sig))
         return sig
 
+    def _error_sources(self, sig0: Signals):
+        """``(track, has_est, notes)``: how the tracking error of the metrics is formed (see
+        :class:`~neuroadapt.sim.engine.RunPlan`), whether the estimation error is accumulated, and a note
+        when an observer's estimate cannot be corrected out of the controller's ``e``."""
+        notes: List[str] = []
+        if self.observer is None or "xhat" not in sig0 or "x" not in sig0:
+            return "e", False, notes
+        x, xh = sig0["x"], sig0["xhat"]
+        has_est = tuple(x.shape) == tuple(xh.shape)
+        if "e" not in sig0:
+            return "e", has_est, notes
+        if has_est and tuple(sig0["e"].shape) == tuple(x.shape):
+            return "e+x-xhat", has_est, notes
+        notes.append(f"tracking metrics use the controller's e, which is formed from the observer's estimate "
+                     f"(e {tuple(sig0['e'].shape)[1:]} vs x {tuple(x.shape)[1:]}, xhat {tuple(xh.shape)[1:]})")
+        return "e", has_est, notes
+
+    def _probe(self, t0: Tensor, per, B: int) -> Signals:
+        """The first evaluation of every block, each call guarded: a block that raises (a shape
+        mismatch, a missing signal) is a :class:`BuildError` naming its section and class, not a raw
+        torch error mid-run.  Returns the signals at ``t0``."""
+        sig: Signals = {"t": t0}
+        where = "reference"
+        try:
+            if self.reference is not None:
+                sig["r"] = self.reference(t0)
+            for sec, blk in self._sections():
+                if sec == "reference":
+                    continue
+                where = f"{sec} ({type(blk).__name__})"
+                if sec.startswith("actuators"):
+                    continue
+                sig.update(blk.output(t0, per[blk.slot], sig))
+                if blk.slot == "ctrl":
+                    if "u" not in sig:
+                        raise BuildError(f"controller {type(blk).__name__} wrote no signal 'u'")
+                    sig["u_cmd"] = sig["u_plant"] = sig["u"]
+            for sec, blk in self._sections():
+                if sec.startswith("actuators"):
+                    where = f"{sec} ({type(blk).__name__})"
+                    sig.update(blk.output(t0, per[blk.slot], sig))
+            secs = {blk.slot: sec for sec, blk in self._sections() if sec != "reference"}
+            cache: dict = {}
+            for key, slot, name, *_ in self.cont:
+                where = f"{secs[slot]} ({type(self.blocks[slot]).__name__}).derivative"
+                if slot not in cache:
+                    cache[slot] = self.blocks[slot].derivative(t0, per[slot], sig)
+                d = cache[slot]
+                if name not in d:
+                    raise BuildError(f"{key}: block {type(self.blocks[slot]).__name__} returned no derivative "
+                                     f"for its continuous state {name!r}")
+                d[name].reshape(B, -1)
+        except (ConfigError, BuildError):
+            raise
+        except KeyError as exc:
+            raise BuildError(f"{where}: reads signal {exc.args[0]!r}, which no block before it writes; signals "
+                             f"at that point: {', '.join(sorted(k for k in sig if k != 't'))}") from None
+        except Exception as exc:  # noqa: BLE001 - reported with the block that raised
+            msg = str(exc).strip().splitlines()[0][:300] if str(exc).strip() else ""
+            raise BuildError(f"{where}: failed on its first evaluation: {type(exc).__name__}: {msg}") from None
+        return sig
+
     def derivatives(self, t: Tensor, per, sig: Signals, B: int) -> Tensor:
         parts = []
         cache = {}
@@ -225,13 +359,15 @@ class ClosedLoop:
         return torch.cat(parts, dim=1)
 
     # ------------------------------------------------------------------ run
-    def simulate(self, T: float, dt: float, batch: int = 1, method: str = "rk4",
+    def simulate(self, T: Optional[float] = None, dt: Optional[float] = None, batch: int = 1, method: str = "rk4",
                  control_period: Optional[float] = None, delay=None, bound: float = 1e8,
                  record_every: int = 1, record: Optional[Sequence[str]] = None,
                  final_window: float = 0.2, dtype: torch.dtype = torch.float64, device="cpu",
                  progress: Optional[bool] = None, state0: Optional[Dict[str, Tensor]] = None, *,
                  compile="auto", stream_to: Optional[str] = None, stream_chunk: int = 256,
-                 chunk_steps: Optional[int] = None, block_size: Optional[int] = None) -> SimResult:
+                 chunk_steps: Optional[int] = None, block_size: Optional[int] = None,
+                 spec: Optional[SimSpec] = None, recording: Optional[Recording] = None,
+                 engine: Optional[EngineOptions] = None) -> SimResult:
         """Run the loop from t = 0 to ``T`` with step ``dt``.
 
         Parameters
@@ -296,69 +432,51 @@ class ClosedLoop:
             add ``blocks``, ``block_size``, ``threads`` and ``blocking`` (why the batch is not split
             into member blocks, ``None`` when it is).
         """
-        if method not in STEPPERS:
-            raise ConfigError("sim.method", f"must be one of {sorted(STEPPERS)}, got {method!r}")
-        T = float(T)
-        dt = float(dt)
-        if not (dt > 0 and math.isfinite(dt)):
-            raise ConfigError("sim.dt", f"must be > 0, got {dt!r}")
-        if not (T > 0 and math.isfinite(T)):
-            raise ConfigError("sim.T", f"must be > 0, got {T!r}")
-        if int(record_every) < 1:
-            raise ConfigError("sim.record_every", f"must be >= 1, got {record_every!r}")
-        if dtype not in (torch.float64, torch.float32):
-            raise ConfigError("sim.dtype", f"must be torch.float64 or torch.float32, got {dtype!r}")
-        if compile not in ("auto", True, False):
-            raise ConfigError("sim.compile", f"must be 'auto', True or False, got {compile!r}")
-        if block_size is not None and (isinstance(block_size, bool) or not isinstance(block_size, int)
-                                       or block_size < 0):
-            raise ConfigError("sim.block_size", f"must be an integer >= 0, got {block_size!r}")
-        record_every = int(record_every)
-        n_steps = int(round(T / dt))
-        if n_steps < 1:
-            raise ConfigError("sim.dt", f"dt = {dt} is larger than T = {T}")
-        B = int(batch)
-        if B < 1:
-            raise ConfigError("sim.batch", f"must be >= 1, got {batch!r}")
-        device = torch.device(device)
-        if device.type == "cuda" and device.index is None and torch.cuda.is_available():
-            device = torch.device("cuda", torch.cuda.current_device())
+        given = {"T": T, "dt": dt, "batch": batch, "method": method, "control_period": control_period,
+                 "delay": delay, "bound": bound, "final_window": final_window, "record_every": record_every,
+                 "record": record, "stream_to": stream_to, "stream_chunk": stream_chunk, "compile": compile,
+                 "block_size": block_size, "chunk_steps": chunk_steps, "dtype": dtype, "device": device}
+        spec = _spec_from(SimSpec, spec, given, "spec")
+        recording = _spec_from(Recording, recording, given, "recording")
+        engine = _spec_from(EngineOptions, engine, given, "engine")
+        return self.run(spec, recording, engine, progress=progress, state0=state0)
 
-        # sampling / delay
-        held = control_period is not None or delay is not None
-        ns = 1
-        if control_period is not None:
-            ratio = float(control_period) / dt
-            ns = int(round(ratio))
-            if ns < 1 or abs(ratio - ns) > 1e-6 * max(1.0, ratio):
-                raise ConfigError("sim.control_period",
-                                  f"must be a positive integer multiple of dt = {dt}, got {control_period!r}")
-        if delay is not None:
-            dly = torch.as_tensor(delay, dtype=torch.float64).reshape(-1)
-            if dly.numel() == 1:
-                dly = dly.expand(B)
-            if dly.numel() != B:
-                raise ConfigError("sim.delay", f"expected a scalar or {B} delays, got {dly.numel()}")
-            if (dly < 0).any() or not torch.isfinite(dly).all():
-                raise ConfigError("sim.delay", f"delays must be finite and >= 0, got {dly.tolist()}")
-            d_steps = torch.round(dly / dt).long().to(device)
-        else:
-            d_steps = torch.zeros(B, dtype=torch.long, device=device)
-        L = int(d_steps.max().item()) + 1
+    def run(self, spec: SimSpec, recording: Optional[Recording] = None, engine: Optional[EngineOptions] = None,
+            progress: Optional[bool] = None, state0: Optional[Dict[str, Tensor]] = None) -> SimResult:
+        """Run the loop as the spec objects say (what :meth:`simulate` calls after building them).
 
-        changes = self._cast_blocks(device, dtype)
+        The blocks are checked against the run before the first step (:meth:`check`): a per-member
+        parameter whose length is not the batch, a network whose features disagree with its
+        ``n_features``, a float32 tensor in a float64 run, a block whose first evaluation fails — each
+        a :class:`~neuroadapt.errors.ConfigError` or :class:`~neuroadapt.errors.BuildError` naming the
+        block and the field.
+        """
+        recording = recording or Recording()
+        engine = engine or EngineOptions()
+        changes = self._cast_blocks(engine.device, engine.dtype)
         try:
-            return self._run(T, dt, B, method, ns, held, d_steps, L, bound, record_every, record, final_window,
-                             dtype, device, progress, state0, compile, stream_to, stream_chunk, chunk_steps,
-                             n_steps, control_period, delay, block_size)
+            self.check(spec.batch, engine.dtype)
+            return self._run(spec, recording, engine, progress, state0)
         finally:
             self._restore(changes)
 
+    def _sections(self):
+        """``(config section, block)`` of every block and the reference command, for error messages."""
+        names = {"ref": "ref_model", "plant": "plant", "obs": "observer", "ctrl": "controller"}
+        acts = [k for k in self.blocks if k.startswith("act")]
+        for slot, blk in self.blocks.items():
+            sec = names.get(slot) or (f"actuators[{acts.index(slot)}]" if len(acts) > 1 else "actuators[0]")
+            yield sec, blk
+        if self.reference is not None:
+            yield "reference", self.reference
+
     def _cast_blocks(self, device: torch.device, dtype: torch.dtype) -> list:
         """Move every tensor the blocks hold (buffers and plain attributes, laws and terms included)
-        to ``device`` and, for float32 runs, float64 tensors to float32.  Returns what to restore."""
+        to ``device`` and, for float32 runs, float64 tensors to float32.  Returns what to restore.
+
+        A float32 tensor in a float64 run is a :class:`ConfigError` naming the block and attribute
+        (it would make the run float32 in places, or fail mid-run on mixed dtypes)."""
         changes: list = []
-        seen: set = set()
 
         def conv(v):
             nv = v
@@ -370,43 +488,56 @@ class ClosedLoop:
                 nv = torch.nn.Parameter(nv, requires_grad=v.requires_grad)
             return nv
 
-        skip = (type, types.FunctionType, types.MethodType, types.ModuleType, types.BuiltinFunctionType,
-                str, bytes, int, float, complex, bool, torch.dtype, torch.device)
-
-        def walk(obj, depth):
-            if depth > 8 or id(obj) in seen or isinstance(obj, skip):
-                return
-            seen.add(id(obj))
-            if isinstance(obj, dict):
-                items, setter = list(obj.items()), obj.__setitem__
-            elif isinstance(obj, list):
-                items, setter = list(enumerate(obj)), obj.__setitem__
-            elif hasattr(obj, "__dict__"):
-                d = vars(obj)
-                items, setter = list(d.items()), d.__setitem__
-            else:
-                return
-            for key, v in items:
-                if isinstance(v, torch.Tensor):
+        try:
+            for sec, blk in self._sections():
+                for path, setter, key, v in _walk_tensors(blk, sec):
+                    if dtype == torch.float64 and v.dtype in (torch.float32, torch.float16, torch.bfloat16):
+                        raise ConfigError(path, f"is a {str(v.dtype).replace('torch.', '')} tensor of "
+                                                f"{type(blk).__name__} in a float64 run; make it float64 (or run "
+                                                f"with dtype float32)")
                     nv = conv(v)
                     if nv is not v:
                         changes.append((setter, key, v))
                         setter(key, nv)
-                else:
-                    walk(v, depth + 1)
-
-        for blk in list(self.blocks.values()) + ([self.reference] if self.reference is not None else []):
-            walk(blk, 0)
+        except BaseException:
+            self._restore(changes)
+            raise
         return changes
+
+    def check(self, batch: int, dtype: torch.dtype = torch.float64) -> None:
+        """Check the blocks against a run of ``batch`` members before any step is taken.
+
+        Every object the blocks hold that has a ``check_batch(batch)`` method (an
+        :class:`~neuroadapt.laws.AdaptiveLaw`: per-member Γ, σ, μ, ν) or a ``check_features(dtype)``
+        method (an :class:`~neuroadapt.approximators.Approximator`: the width of ``features`` against
+        ``n_features``) is asked; they raise naming the field.
+        """
+        seen: set = set()
+        for sec, blk in self._sections():
+            for obj in _walk_objects(blk):
+                if id(obj) in seen:
+                    continue
+                seen.add(id(obj))
+                if callable(getattr(obj, "check_batch", None)) and not isinstance(obj, type):
+                    obj.check_batch(batch)
+                if callable(getattr(obj, "check_features", None)) and not isinstance(obj, type):
+                    obj.check_features(dtype)
 
     @staticmethod
     def _restore(changes: list) -> None:
         for setter, key, v in reversed(changes):
             setter(key, v)
 
-    def _run(self, T, dt, B, method, ns, held, d_steps, L, bound, record_every, record, final_window,
-             dtype, device, progress, state0, compile, stream_to, stream_chunk, chunk_steps, n_steps,
-             control_period, delay, block_size=None) -> SimResult:
+    def _run(self, spec: SimSpec, recording: Recording, engine_opts: EngineOptions, progress, state0) -> SimResult:
+        T, dt, B, method = spec.horizon, spec.dt, spec.batch, spec.method
+        n_steps, ns, held, bound, final_window = spec.n_steps, spec.ns, spec.held, spec.bound, spec.final_window
+        control_period, delay = spec.control_period, spec.delay
+        record_every, record = recording.record_every, recording.record
+        stream_to, stream_chunk = recording.stream_to, recording.stream_chunk
+        compile, block_size, chunk_steps = engine_opts.compile, engine_opts.block_size, engine_opts.chunk_steps
+        dtype, device = engine_opts.dtype, engine_opts.device
+        d_steps = spec.delay_steps(device)
+        L = int(d_steps.max().item()) + 1
         with torch.no_grad():
             S0 = self.initial_state(B, dtype, device)
             if state0:
@@ -423,10 +554,10 @@ class ClosedLoop:
             per = self.unpack(y)
             for key, slot, name, *_ in self.disc:
                 per[slot][name] = disc[key]
-            sig0 = self.outputs(t0, per, None)
+            sig0 = self._probe(t0, per, B)
             p_u = sig0["u"].shape[-1] if sig0["u"].ndim > 1 else 1
-            self.derivatives(t0, per, sig0, B)  # raises on a missing derivative
             has_e = "e" in sig0
+            track, has_est, notes = self._error_sources(sig0)
 
             # record selection
             full = set(record or [])
@@ -437,7 +568,7 @@ class ClosedLoop:
                        and (v[0].numel() <= RECORD_FULL_MAX or k in full)]
             for k in full:
                 if k not in S0 and k not in sig0:
-                    raise ConfigError("record", f"unknown signal {k!r}; have {sorted(set(S0) | set(sig0))}")
+                    raise ConfigError("sim.record", f"unknown signal {k!r}; have {sorted(set(S0) | set(sig0))}")
             rec_shapes = {}
             for k in rec_sig:
                 shape = tuple(sig0[k].shape)
@@ -449,6 +580,7 @@ class ClosedLoop:
             k_final = int(math.ceil((1.0 - float(final_window)) * n_steps - 1e-9))
             plan = RunPlan(B=B, dtype=dtype, device=device, method=method, dt=dt, n_steps=n_steps, ns=ns,
                            held=held, L=L, d_steps=d_steps, bound=float(bound), k_final=k_final, has_e=has_e,
+                           track=track, has_est=has_est,
                            p_u=p_u, rec_states=rec_names_state, rec_sig=rec_sig, rec_shapes=rec_shapes)
             prog = StepProgram(self, plan)
             carry = prog.initial_carry(y, disc, sig0["u"].reshape(B, p_u).to(dtype))
@@ -561,12 +693,14 @@ class ClosedLoop:
         accum["T"] = np.array(T)
         accum["dt"] = np.array(dt)
         accum["has_e"] = np.array(has_e)
+        accum["has_est"] = np.array(has_est)
         ds = carry["div_step"].cpu().numpy()
         dtime = np.where(ds >= 0, ds * dt, np.nan)
         reasons = [REASONS[int(r)] for r in carry["div_reason"].cpu().numpy()]
         info = {"n_steps": n_steps, "steps_per_s": steps_timed / max(wall, 1e-12) if steps_timed else 0.0,
                 "engine": engine, "compile_s": compile_s, "fallback": reason if engine == "eager" else None,
-                "timed_steps": steps_timed}
+                "timed_steps": steps_timed, "tracking_error": "x - x_m from e + (x - xhat)" if track != "e"
+                else "controller e", "notes": notes}
         if runner is not None:
             info["compile_cache"] = runner.cached  # "memory", "disk" or None (compiled in this run)
             info["trace_s"] = runner.trace_s

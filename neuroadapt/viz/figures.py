@@ -391,6 +391,14 @@ def figures_for_run(cfg: Mapping, traj, metrics: Optional[Mapping] = None, out_d
     return paths
 
 
+def _log_floor(values: np.ndarray, decades: float = 12.0) -> float:
+    """Lower limit for a log-scale panel: ``decades`` below the largest finite value (so an exact zero, as
+    ``eᵀPe`` at ``t = 0`` when ``x(0) = x_m(0)``, does not stretch the axis down to 1e-300)."""
+    v = np.asarray(values, dtype=float)
+    v = v[np.isfinite(v) & (v > 0)]
+    return float(v.max() * 10.0 ** -decades) if v.size else 1e-16
+
+
 def plot_health(health: Mapping, labels: Optional[Sequence[str]] = None, title: str = "",
                 max_members: int = 8) -> Figure:
     """Adaptation health of a run (:func:`neuroadapt.analysis.health.adaptation_health`).
@@ -424,9 +432,11 @@ def plot_health(health: Mapping, labels: Optional[Sequence[str]] = None, title: 
                 if "proj_margin" in health:
                     ax.plot(t, health[k][:, b] + health["proj_margin"][:, b], color=col[i], ls=":", lw=0.8)
             elif k == "excitation":
-                ax.semilogy(health["excitation_t"], np.maximum(health[k][:, b], 1e-16), color=col[i], label=lab)
+                ax.semilogy(health["excitation_t"], np.maximum(health[k][:, b], _log_floor(health[k][:, shown])),
+                            color=col[i], label=lab)
             elif k == "V_e":
-                ax.semilogy(t, np.maximum(health[k][:, b], 1e-300), color=col[i], label=lab)
+                ax.semilogy(t, np.maximum(health[k][:, b], _log_floor(health[k][:, shown])), color=col[i],
+                            label=lab)
             elif k == "V_dot":
                 ax.plot(t, health[k][:, b], color=col[i], label=lab)
                 if "V_dot_bound" in health:
