@@ -35,6 +35,7 @@ The other members are unaffected.
 """
 from __future__ import annotations
 
+import logging
 import math
 import os
 import time as _time
@@ -56,6 +57,50 @@ from .trajectory import Trajectory
 Tensor = torch.Tensor
 #: Per-member states larger than this are recorded as their Frobenius norm unless asked for by name.
 RECORD_FULL_MAX = 16
+
+
+log = logging.getLogger("neuroadapt.sim")
+
+#: A run estimated to take longer than this (s) is announced on stderr.
+LONG_RUN_S = 600.0
+
+
+def _available_memory() -> int:
+    """Bytes of memory available to a new allocation (``MemAvailable``; half the physical memory where the
+    system does not say)."""
+    env = os.environ.get("NEUROADAPT_RECORD_MAX_BYTES")
+    if env:
+        return int(float(env))
+    try:
+        with open("/proc/meminfo", encoding="ascii") as fh:
+            for line in fh:
+                if line.startswith("MemAvailable:"):
+                    return int(line.split()[1]) * 1024
+    except OSError:
+        pass
+    try:
+        return os.sysconf("SC_PAGE_SIZE") * os.sysconf("SC_PHYS_PAGES") // 2
+    except (ValueError, OSError, AttributeError):  # pragma: no cover
+        return 2 ** 34
+
+
+def check_record_memory(samples: int, batch: int, per_sample: int, record_every: int) -> None:
+    """Refuse (``ConfigError`` naming ``sim.record_every``) a record held in memory that would not fit:
+    ``samples × batch × per_sample`` float64 values against the memory available."""
+    need = 8 * samples * batch * per_sample
+    have = _available_memory()
+    if need > 0.8 * have:
+        raise ConfigError("sim.record_every", f"recording every {record_every} step(s) would hold "
+                                              f"{need / 2 ** 30:.3g} GiB in memory ({samples} samples x {batch} "
+                                              f"members x {per_sample} values) but {have / 2 ** 30:.3g} GiB are "
+                                              f"available; raise sim.record_every or set sim.stream_to")
+
+
+def _say_if_long(remaining_s: float, engine: str, per_step_s: float) -> None:
+    if remaining_s > LONG_RUN_S:
+        hint = "; compile: true runs long runs faster" if engine == "eager" else ""
+        log.warning(f"this run is estimated to take {remaining_s / 60:.0f} more minutes "
+                    f"({per_step_s * 1e3:.3g} ms per step, {engine} engine{hint})")
 
 
 _SKIP = (type, types.FunctionType, types.MethodType, types.ModuleType, types.BuiltinFunctionType,
@@ -576,6 +621,10 @@ class ClosedLoop:
                     shape = (B, p_u) if len(shape) > 1 else shape
                 dt_k = sig0[k].dtype if sig0[k].is_floating_point() else dtype
                 rec_shapes[k] = (shape, dt_k)
+            if stream_to is None:
+                per_sample = sum(1 if norm else int(np.prod(S0[key].shape[1:])) for key, norm in rec_names_state)
+                per_sample += sum(int(np.prod(rec_shapes[k][0][1:])) for k in rec_sig) + 1
+                check_record_memory(n_steps // record_every + 1, B, per_sample, record_every)
 
             k_final = int(math.ceil((1.0 - float(final_window)) * n_steps - 1e-9))
             plan = RunPlan(B=B, dtype=dtype, device=device, method=method, dt=dt, n_steps=n_steps, ns=ns,
@@ -614,6 +663,7 @@ class ClosedLoop:
 
             wall = 0.0
             steps_timed = 0
+            estimated = False
             k = 0
             try:
                 while k < n_steps:
@@ -651,6 +701,9 @@ class ClosedLoop:
                             torch.cuda.synchronize(device)
                         wall += _time.perf_counter() - tic
                         steps_timed += k1 - k
+                        if not estimated and (steps_timed >= 200 or wall > 2.0):
+                            estimated = True
+                            _say_if_long(wall / steps_timed * (n_steps - k1), engine, wall / steps_timed)
                     if rec_now:
                         st.update({s: to_np(carry["rec/" + s]) for s in rec_sig})
                         recorder.append(k * dt, st)
