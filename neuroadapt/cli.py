@@ -97,8 +97,9 @@ def apply_overrides(cfg: dict, sets: Sequence[str]) -> dict:
 
 # ---------------------------------------------------------------------------- commands
 def _metric_table(metrics: dict, max_rows: int = 8) -> str:
-    keys = [k for k in ("rms_error", "max_error", "rms_error_final", "control_rms", "hf_fraction_u", "tv_u",
-                        "weight_norm_final") if k in metrics]
+    from .sim.metrics import METRICS
+
+    keys = [k for k in METRICS.table if k in metrics]
     B = len(metrics["diverged"])
     head = ["member"] + keys + ["diverged"]
     rows = [head]

@@ -23,7 +23,11 @@ class ConfigError(NeuroadaptError, ValueError):
 
     def __init__(self, field: str, message: str):
         self.field = field
+        self.message = message
         super().__init__(f"{field}: {message}")
+
+    def __reduce__(self):  # picklable across processes (studies, worker pools)
+        return (type(self), (self.field, self.message))
 
 
 class BuildError(NeuroadaptError, ValueError):

@@ -32,7 +32,7 @@ import numpy as np
 
 from . import outdir as _outdir
 from .config import core as _cfg
-from .errors import ConfigError, NeuroadaptError
+from .errors import NeuroadaptError
 
 
 class OutputError(NeuroadaptError):

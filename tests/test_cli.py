@@ -160,6 +160,33 @@ def test_stale_partial_directory_of_a_dead_run_is_removed(tmp_path):
                                                            outdir.MARKER])
 
 
+KILL_WHILE_WRITING = """
+import os, signal, sys
+from neuroadapt import runner
+orig = runner.write_outputs
+def killing(tmp, *a, **k):
+    files = orig(tmp, *a, **k)   # every file written, not yet committed
+    os.kill(os.getpid(), signal.SIGKILL)
+runner.write_outputs = killing
+runner.run_to_dir(sys.argv[1], sys.argv[2], overwrite=sys.argv[3] == "1", figures=False, progress=False)
+"""
+
+
+def test_sigkill_while_writing_leaves_the_old_result_or_nothing(tmp_path):
+    cfg_path = _short_config(tmp_path, T=0.1)
+    out = tmp_path / "out"
+    script = [sys.executable, "-c", KILL_WHILE_WRITING, str(cfg_path), str(out)]
+    p = subprocess.run(script + ["0"], env=_env(), capture_output=True, timeout=300)
+    assert p.returncode == -signal.SIGKILL
+    assert not out.exists()
+    runner.run_to_dir(cfg_path, out, figures=False, progress=False)  # tidies the partial directory
+    assert sorted(os.listdir(tmp_path)) == ["out", "short.yaml"]
+    before = (out / "metrics.json").read_bytes()
+    p = subprocess.run(script + ["1"], env=_env(), capture_output=True, timeout=300)
+    assert p.returncode == -signal.SIGKILL
+    assert (out / "metrics.json").read_bytes() == before  # the old result is intact
+
+
 def test_glob_characters_in_out_are_taken_literally(tmp_path):
     dead = subprocess.Popen(["true"])
     dead.wait()

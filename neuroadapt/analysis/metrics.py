@@ -32,10 +32,7 @@ from typing import Optional
 import numpy as np
 
 from ..errors import ConfigError
-
-
-#: Adapted weight states of a controller that the weight-norm metrics cover (Θ, or W and V of an MLP).
-WEIGHT_NAMES = ("ctrl.Theta", "ctrl.W", "ctrl.V", "ctrl.V1", "ctrl.V2")
+from ..sim.metrics import WEIGHT_NAMES  # noqa: E402,F401 - re-exported: the weights the metrics cover
 
 
 def hf_fraction(signal: np.ndarray, sample_period: float, cutoff: float = 10.0, t_start: float = 0.0) -> np.ndarray:
@@ -81,47 +78,9 @@ def compute_metrics(result, hf_cutoff: float = 10.0, weight_name: Optional[str] 
     """Metrics of a :class:`~neuroadapt.sim.SimResult` (see the module docstring).
 
     ``hf_cutoff`` is ω_c in rad/s; ``hf_t_start`` (s) excludes an initial transient from the
-    high-frequency fractions (the error metrics always cover the whole run).
+    high-frequency fractions (the error metrics always cover the whole run).  The definitions live in
+    one place, :data:`neuroadapt.sim.metrics.METRICS`.
     """
-    a = result.accum
-    B = len(result.diverged)
-    out = {}
-    n, nf = a["n"], a["n_final"]
-    for name, key in (("error", "e"), ("estimation_error", "ee")):
-        if not bool(a["has_e"] if key == "e" else a.get("has_est", False)):
-            continue
-        out[f"rms_{name}"] = np.where(n > 0, np.sqrt(a[f"sum_{key}2"] / np.maximum(n, 1)), np.nan)
-        out[f"max_{name}"] = np.where(n > 0, a[f"max_{key}"], np.nan)
-        out[f"rms_{name}_final"] = np.where(nf > 0, np.sqrt(a[f"sum_{key}2_final"] / np.maximum(nf, 1)), np.nan)
-        out[f"max_{name}_final"] = np.where(nf > 0, a[f"max_{key}_final"], np.nan)
-    nu = np.maximum(a["n_u"], 1)
-    measured = a["n_u"] > 0
-    out["control_rms"] = np.where(measured, np.sqrt(a["sum_u2"] / nu), np.nan)
-    out["max_control"] = np.where(measured, a["max_u"], np.nan)
-    out["tv_u"] = np.where(measured, a["tv_u"] / (nu * float(a["dt"])), np.nan)
-    traj = result.trajectory
-    Ts = traj.sample_period
-    span = (traj.t.size - 1) * Ts - hf_t_start
-    resolved = traj.t.size > 8 and span >= 2 * (2 * math.pi / hf_cutoff)
-    notes = result.info.setdefault("notes", []) if isinstance(getattr(result, "info", None), dict) else []
-    for key, sig in (("hf_fraction_u", "u_cmd" if "u_cmd" in traj else "u"), ("hf_fraction_uad", "u_ad")):
-        if sig not in traj:
-            continue
-        if resolved:
-            out[key] = hf_fraction(traj[sig], Ts, hf_cutoff, hf_t_start)
-        else:
-            out[key] = np.full(B, np.nan)
-            note = (f"{key}: the record spans {span:.3g} s, shorter than two periods ({4 * math.pi / hf_cutoff:.3g} s) "
-                    f"of the cutoff {hf_cutoff:g} rad/s: not resolved (nan)")
-            if note not in notes:
-                notes.append(note)
-    names = [weight_name] if weight_name else [k for k in WEIGHT_NAMES if k in result.final_state]
-    names = [k for k in names if k in result.final_state]
-    if names:
-        # Frobenius norm over every adapted weight tensor of the controller (Θ, or W and V of an MLP)
-        sq = sum((result.final_state[k].reshape(B, -1).cpu().numpy() ** 2).sum(1) for k in names)
-        out["weight_norm_final"] = np.sqrt(sq)
-    out["diverged"] = np.asarray(result.diverged, dtype=bool)
-    out["diverged_time"] = np.asarray(result.diverged_time, dtype=float)
-    out["diverged_reason"] = list(result.diverged_reason)
-    return {k: (v.tolist() if isinstance(v, np.ndarray) else v) for k, v in out.items()}
+    from ..sim.metrics import METRICS
+
+    return METRICS.finalize(result, hf_cutoff=hf_cutoff, weight_name=weight_name, hf_t_start=hf_t_start)

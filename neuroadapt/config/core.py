@@ -16,7 +16,6 @@ The format is documented section by section in ``docs/config.md``.
 from __future__ import annotations
 
 import copy
-import importlib
 import inspect
 import math
 from dataclasses import dataclass
@@ -599,10 +598,7 @@ def resolve(config) -> dict:
 def _reraise(exc: ConfigError, path: str, params) -> ConfigError:
     """Re-key a constructor's ConfigError to the config's dotted path (``law.terms.sigma`` ->
     ``law.terms[1].sigma``)."""
-    field = exc.field
-    msg = str(exc)
-    prefix = f"{field}: "
-    msg = msg[len(prefix):] if msg.startswith(prefix) else msg
+    field, msg = exc.field, exc.message
     last = field.rsplit(".", 1)[-1]
     if last in params:
         return ConfigError(f"{path}.{last}", msg)
@@ -775,11 +771,9 @@ def build_resolved(cfg: dict):
 
 def _rekey_bind_error(exc: ConfigError, cfg: dict) -> ConfigError:
     """A block's ``bind`` may name a bare parameter (``Q``); give it its section (``controller.Q``)."""
-    field = exc.field
+    field, msg = exc.field, exc.message
     if "." in field or field in SECTIONS:
         return exc
-    msg = str(exc)
-    msg = msg[len(field) + 2:] if msg.startswith(f"{field}: ") else msg
     for sec in ("controller", "ref_model", "plant", "network", "observer"):
         if sec in cfg and field in cfg[sec]:
             return ConfigError(f"{sec}.{field}", msg)

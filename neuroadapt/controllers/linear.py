@@ -1,6 +1,7 @@
 """Linear design helpers and classical controllers: Lyapunov P, LQR, PID."""
 from __future__ import annotations
 
+from dataclasses import dataclass
 from typing import Tuple
 
 import numpy as np
@@ -165,3 +166,82 @@ def model_matching_gains(A, B, A_m, B_m, tol: float = 1e-9) -> Tuple[Tensor, Ten
     return K_x, K_r
 
 
+
+
+@dataclass(frozen=True)
+class ModelMatching:
+    """The model-matching setup MRAC-type controllers share (Nguyen 2008 eqs. 8–9, Lavretsky & Wise §9).
+
+    With the plant's nominal ``(A, B)`` and the reference model's ``(A_m, B_m)``:
+    ``A − B K_x = A_m``, ``B K_r = B_m``, and ``P`` solves ``A_mᵀ P + P A_m = −Q``.
+
+    Attributes
+    ----------
+    A, B : (n, n), (n, m)
+    A_m : (n, n)
+    K_x : (m, n)
+    K_r : (m, p)
+    Q, P : (n, n)
+    """
+
+    A: torch.Tensor
+    B: torch.Tensor
+    A_m: torch.Tensor
+    K_x: torch.Tensor
+    K_r: torch.Tensor
+    Q: torch.Tensor
+    P: torch.Tensor
+
+    @property
+    def law_constants(self) -> dict:
+        """What an adaptive law of the error ``e = x − x_m`` reads: ``P``, ``B``, ``A_c = A_m``, ``Q``."""
+        return {"P": self.P, "B": self.B, "A_c": self.A_m, "Q": self.Q}
+
+
+def model_matching(loop, owner: str, K_x=None, K_r=None, Q=None) -> ModelMatching:
+    """Check the loop's plant and reference model against each other and solve the model matching.
+
+    Parameters
+    ----------
+    loop : ClosedLoop
+        Its ``plant`` gives ``nominal_linear_model()``, its ``ref_model`` ``A_m`` and ``B_m``.
+    owner : str
+        The controller's name, for messages.
+    K_x, K_r, Q : Tensor, optional
+        Given gains (checked: ``A − B K_x = A_m`` to 1e-9) and error weight (default identity).
+
+    Raises
+    ------
+    BuildError, ConfigError
+        No reference model, mismatched sizes, a non-Hurwitz ``A_m``, given gains that do not match.
+    """
+    plant, ref = loop.plant, loop.ref_model
+    if ref is None or not hasattr(ref, "A_m"):
+        raise BuildError(f"controller ({owner}) needs a reference model with A_m, B_m (config key 'ref_model')")
+    A, B = plant.nominal_linear_model()
+    A_m, B_m = ref.A_m, ref.B_m
+    n, m_in = B.shape
+    if A_m.shape[0] != n:
+        raise BuildError(f"ref_model.A_m is {tuple(A_m.shape)} but the plant has {n} states")
+    check_hurwitz(A_m, "ref_model.A_m")
+    if K_x is None or K_r is None:
+        K_x0, K_r0 = model_matching_gains(A, B, A_m, B_m)
+    if K_x is not None:
+        if K_x.numel() != m_in * n:
+            raise ConfigError("controller.K_x", f"expected {m_in * n} entries ({m_in} x {n}: inputs x states), "
+                                                f"got shape {tuple(K_x.shape)}")
+        K_x0 = K_x.reshape(m_in, n)
+        res = (A - B @ K_x0 - A_m).abs().max().item()
+        if res > 1e-9:
+            raise BuildError(f"controller.K_x: A - B K_x != A_m (residual {res:.3g}); MRAC's error dynamics "
+                             f"assume model matching")
+    if K_r is not None:
+        if K_r.numel() % m_in:
+            raise ConfigError("controller.K_r", f"expected a multiple of {m_in} entries (inputs x commands), got "
+                                                f"shape {tuple(K_r.shape)}")
+        K_r0 = K_r.reshape(m_in, -1)
+    Q = torch.eye(n, dtype=torch.float64) if Q is None else Q
+    if Q.shape != (n, n):
+        raise ConfigError("controller.Q", f"must be ({n}, {n}), got {tuple(Q.shape)}")
+    P = lyapunov_P(A_m, Q, field="controller.Q")
+    return ModelMatching(A, B.clone(), A_m.clone(), K_x0, K_r0, Q, P)

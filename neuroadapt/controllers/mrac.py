@@ -3,14 +3,14 @@ from __future__ import annotations
 
 import torch
 
-from .._validate import as_tensor, check_hurwitz
+from .._validate import as_tensor
 from ..approximators.base import Approximator
-from ..errors import BuildError, ConfigError
+from ..errors import ConfigError
 from ..laws.base import AdaptiveLaw
 from ..sim.block import StateDecl
 from ..registry import register
 from .base import Controller
-from .linear import lyapunov_P, model_matching_gains
+from .linear import model_matching
 
 
 @register("controller", "mrac")
@@ -56,44 +56,16 @@ class MRAC(Controller):
         return self.law.has_stiff or self.law.projection is not None
 
     def bind(self, loop):
-        plant, ref = loop.plant, loop.ref_model
-        if ref is None or not hasattr(ref, "A_m"):
-            raise BuildError("controller (MRAC) needs a reference model with A_m, B_m (config key 'ref_model')")
-        A, B = plant.nominal_linear_model()
-        A_m, B_m = ref.A_m, ref.B_m
-        n, m_in = B.shape
-        if A_m.shape[0] != n:
-            raise BuildError(f"ref_model.A_m is {tuple(A_m.shape)} but the plant has {n} states")
+        mm = model_matching(loop, "MRAC", self._K_x, self._K_r, self._Q)
+        n, m_in = mm.B.shape
         if self.network.n_inputs != n:
             raise ConfigError("network", f"network input size {self.network.n_inputs} != plant state size {n} "
-                                         f"({type(self.network).__name__} vs {type(plant).__name__})")
-        check_hurwitz(A_m, "ref_model.A_m")
-        if self._K_x is None or self._K_r is None:
-            K_x, K_r = model_matching_gains(A, B, A_m, B_m)
-        if self._K_x is not None:
-            if self._K_x.numel() != m_in * n:
-                raise ConfigError("controller.K_x", f"expected {m_in * n} entries ({m_in} x {n}: inputs x states), "
-                                                    f"got shape {tuple(self._K_x.shape)}")
-            K_x = self._K_x.reshape(m_in, n)
-            res = (A - B @ K_x - A_m).abs().max().item()
-            if res > 1e-9:
-                raise BuildError(f"controller.K_x: A - B K_x != A_m (residual {res:.3g}); MRAC's error dynamics "
-                                 f"assume model matching")
-        if self._K_r is not None:
-            K_r = self._K_r.reshape(m_in, -1)
-        Q = torch.eye(n, dtype=torch.float64) if self._Q is None else self._Q
-        if Q.shape != (n, n):
-            raise ConfigError("controller.Q", f"must be ({n}, {n}), got {tuple(Q.shape)}")
-        P = lyapunov_P(A_m, Q, field="controller.Q")
-        self.register_buffer("K_x", K_x)
-        self.register_buffer("K_r", K_r)
-        self.register_buffer("P", P)
-        self.register_buffer("B", B.clone())
-        self.register_buffer("A_c", A_m.clone())
-        self.register_buffer("Q", Q)
+                                         f"({type(self.network).__name__} vs {type(loop.plant).__name__})")
+        for name in ("K_x", "K_r", "P", "B", "Q"):
+            self.register_buffer(name, getattr(mm, name))
+        self.register_buffer("A_c", mm.A_m)
         self.n_out = m_in
-        self.law.bind({"P": P, "B": B, "A_c": A_m, "Q": Q}, {"e", "x", "x_m", "r"},
-                      self.network.n_features, m_in, owner="MRAC")
+        self.law.bind(mm.law_constants, {"e", "x", "x_m", "r"}, self.network.n_features, m_in, owner="MRAC")
         shape = (self.network.n_features, m_in)
         th0 = torch.zeros(shape, dtype=torch.float64) if self._Theta0 is None else self._Theta0
         if th0.shape[-2:] != shape:

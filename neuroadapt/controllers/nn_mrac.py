@@ -12,14 +12,14 @@ from typing import Optional, Sequence
 
 import torch
 
-from .._validate import as_tensor, check_hurwitz
+from .._validate import as_tensor
 from ..approximators.mlp import MLP
 from ..errors import BuildError, ConfigError
 from ..laws.two_layer import TwoLayerLaw
 from ..registry import register
 from ..sim.block import StateDecl
 from .base import Controller
-from .linear import lyapunov_P, model_matching_gains
+from .linear import model_matching
 
 _CACHE_KEY = "_nn_mrac_cache"
 
@@ -84,37 +84,17 @@ class NNMRAC(Controller):
         self.layer_names = network.layer_names()
 
     def bind(self, loop):
-        plant, ref = loop.plant, loop.ref_model
-        if ref is None or not hasattr(ref, "A_m"):
-            raise BuildError("controller (NNMRAC) needs a reference model with A_m, B_m (config key 'ref_model')")
-        A, B = plant.nominal_linear_model()
-        A_m, B_m = ref.A_m, ref.B_m
-        n, p = B.shape
-        if A_m.shape[0] != n:
-            raise BuildError(f"ref_model.A_m is {tuple(A_m.shape)} but the plant has {n} states")
+        mm = model_matching(loop, "NNMRAC", self._K_x, self._K_r, self._Q)
+        n, p = mm.B.shape
         if self.input_signal is None and self.network.n_inputs != n:
             raise ConfigError("network", f"network input size {self.network.n_inputs} != plant state size {n}; "
                                          f"set input_signal to feed another signal")
-        check_hurwitz(A_m, "ref_model.A_m")
-        if self._K_x is None or self._K_r is None:
-            K_x, K_r = model_matching_gains(A, B, A_m, B_m)
-        if self._K_x is not None:
-            K_x = self._K_x.reshape(p, n)
-            res = (A - B @ K_x - A_m).abs().max().item()
-            if res > 1e-9:
-                raise BuildError(f"controller.K_x: A - B K_x != A_m (residual {res:.3g}); MRAC's error dynamics "
-                                 f"assume model matching")
-        if self._K_r is not None:
-            K_r = self._K_r.reshape(p, -1)
-        Q = torch.eye(n, dtype=torch.float64) if self._Q is None else self._Q
-        if Q.shape != (n, n):
-            raise ConfigError("controller.Q", f"must be ({n}, {n}), got {tuple(Q.shape)}")
-        P = lyapunov_P(A_m, Q)
-        for name, v in (("K_x", K_x), ("K_r", K_r), ("P", P), ("B", B.clone()), ("A_c", A_m.clone()), ("Q", Q)):
-            self.register_buffer(name, v)
+        for name in ("K_x", "K_r", "P", "B", "Q"):
+            self.register_buffer(name, getattr(mm, name))
+        self.register_buffer("A_c", mm.A_m)
         m = self.network.n_features
         shapes = self.network.layer_shapes()
-        self.law.bind({"P": P, "B": B, "A_c": A_m, "Q": Q}, {"e", "x", "x_m", "r"}, shapes, m, p, owner="NNMRAC")
+        self.law.bind(mm.law_constants, {"e", "x", "x_m", "r"}, shapes, m, p, owner="NNMRAC")
         W0 = torch.zeros(m, p, dtype=torch.float64) if self._W0 is None else self._W0
         if tuple(W0.shape[-2:]) != (m, p):
             raise ConfigError("controller.W0", f"expected shape {(m, p)} (features, inputs), got {tuple(W0.shape)}")

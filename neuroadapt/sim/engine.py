@@ -48,13 +48,15 @@ from typing import Callable, Dict, List, Optional, Sequence, Tuple
 
 import torch
 
+from .metrics import METRICS, both, where
+
 Tensor = torch.Tensor
 
 #: Divergence reason codes recorded per member.
 REASONS = {0: "", 1: "non-finite state", 2: "plant state exceeded bound"}
 
-ACC_NAMES = ("sum_e2", "max_e", "sum_e2_final", "max_e_final", "n", "n_final", "sum_u2", "max_u", "tv_u", "n_u",
-             "sum_ee2", "max_ee", "sum_ee2_final", "max_ee_final")
+#: The metric accumulators of the carry (:data:`neuroadapt.sim.metrics.METRICS`).
+ACC_NAMES = METRICS.accumulators
 
 _WARNED: set = set()
 
@@ -67,21 +69,7 @@ def warn_once(key: str, message: str) -> None:
     warnings.warn(message, RuntimeWarning, stacklevel=3)
 
 
-def _where(cond, a, b):
-    """``torch.where`` that also takes a Python bool (eager engine: a static branch)."""
-    if isinstance(cond, bool):
-        return a if cond else b
-    return torch.where(cond, a, b)
-
-
-def _and(a, b):
-    if isinstance(a, bool) and isinstance(b, bool):
-        return a and b
-    if isinstance(a, bool):
-        return b if a else False
-    if isinstance(b, bool):
-        return a if b else False
-    return a & b
+_where, _and = where, both
 
 
 @dataclass
@@ -191,48 +179,9 @@ class StepProgram:
 
     # ------------------------------------------------------------------ metrics
     def accumulate(self, acc: Dict[str, Tensor], k, sig, u_applied, mask, u_prev, k_final=None):
-        """Step-accurate metric accumulators (same arithmetic in both engines); returns new u_prev.
-
-        ``k_final`` (B,) is the first step of the final window as a tensor (traced step); ``None``
-        takes ``plan.k_final`` (eager engine: a Python branch).
-        """
-        P = self.plan
-        B = P.B
-        m = mask.to(P.dtype)
-        g1 = k >= 1
-        gf = _and(g1, k >= (P.k_final if k_final is None else k_final))
-        if P.has_e:
-            e = sig["e"] if P.track == "e" else sig["e"] + (sig["x"] - sig["xhat"])
-            e2 = e.reshape(B, -1).pow(2).sum(1)
-            self._accumulate_error(acc, "e", e2, g1, gf, m, mask)
-            acc["n"] = _where(g1, acc["n"] + m, acc["n"])
-            acc["n_final"] = _where(gf, acc["n_final"] + m, acc["n_final"])
-        if P.has_est:
-            ee2 = (sig["xhat"] - sig["x"]).reshape(B, -1).pow(2).sum(1)
-            self._accumulate_error(acc, "ee", ee2, g1, gf, m, mask)
-            if not P.has_e:
-                acc["n"] = _where(g1, acc["n"] + m, acc["n"])
-                acc["n_final"] = _where(gf, acc["n_final"] + m, acc["n_final"])
-        if u_applied is not None:
-            uu = u_applied.reshape(B, -1)
-            acc["sum_u2"] = acc["sum_u2"] + m * uu.pow(2).sum(1)
-            acc["max_u"] = torch.where(mask, torch.maximum(acc["max_u"], uu.abs().amax(1)), acc["max_u"])
-            acc["n_u"] = acc["n_u"] + m
-            g1 = k >= 1
-            acc["tv_u"] = _where(g1, acc["tv_u"] + m * (uu - u_prev).abs().sum(1), acc["tv_u"])
-            return uu
-        return u_prev
-
-    @staticmethod
-    def _accumulate_error(acc, name: str, e2, g1, gf, m, mask) -> None:
-        """Sum and max of ``‖e‖²`` / ``‖e‖`` over steps ``k >= 1`` and over the final window."""
-        en = e2.sqrt()
-        s, mx = f"sum_{name}2", f"max_{name}"
-        acc[s] = _where(g1, acc[s] + m * e2, acc[s])
-        acc[mx] = _where(g1, torch.where(mask, torch.maximum(acc[mx], en), acc[mx]), acc[mx])
-        acc[s + "_final"] = _where(gf, acc[s + "_final"] + m * e2, acc[s + "_final"])
-        acc[mx + "_final"] = _where(gf, torch.where(mask, torch.maximum(acc[mx + "_final"], en),
-                                                    acc[mx + "_final"]), acc[mx + "_final"])
+        """Step-accurate metric accumulators (:meth:`neuroadapt.sim.metrics.MetricsContract.update`, the same
+        arithmetic in both engines); returns the new ``u_prev``."""
+        return METRICS.update(acc, k, sig, u_applied, mask, u_prev, self.plan, k_final)
 
     # ------------------------------------------------------------------ the step
     def step(self, k, k0, c: Dict[str, Tensor]) -> Dict[str, Tensor]:

@@ -49,7 +49,6 @@ import torch
 from ..errors import BuildError, ConfigError
 from .block import Block, Signals, StateDecl, batched
 from .engine import ACC_NAMES, REASONS, RunPlan, StepProgram, compile_available, compiled_runner, warn_once
-from .integrators import STEPPERS
 from .recorder import make_recorder
 from .spec import EngineOptions, Recording, SimSpec, show, spec_fields
 from .trajectory import Trajectory
