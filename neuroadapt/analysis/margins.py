@@ -4,11 +4,10 @@ Two tools, independent of any paper:
 
 * :func:`loop_margins` — gain crossovers, phase margins and time-delay margins of a
   rational loop transfer function ``L(s) = N(s)/D(s)`` (negative feedback,
-  characteristic equation ``D + N e^{−sτ} = 0``).  The crossovers are the positive real
-  roots of the polynomial ``|N(jω)|² − |D(jω)|²`` (found with :func:`numpy.roots` and
-  polished by Newton steps), so every crossover is found, not only the first one.  The
-  results agree with python-control's :func:`control.stability_margins` where that
-  function reports a single crossover (checked in ``tests/test_margins.py``).
+  characteristic equation ``D + N e^{−sτ} = 0``).  Every gain crossover and its phase
+  margin come from python-control's :func:`control.stability_margins` (``returnall=True``);
+  the time-delay margin of each crossover, which python-control does not compute, is
+  added here.
 * :func:`delay_margin_bisection` — the time-delay margin of a *simulated* closed loop:
   for every configuration, the largest input delay for which a user-supplied
   instability criterion stays false.  Many delay probes of many configurations are
@@ -101,61 +100,35 @@ def polynomials(L) -> Tuple[np.ndarray, np.ndarray]:
     return num, den
 
 
-def _abs2_poly(c: np.ndarray) -> np.ndarray:
-    """Real polynomial in ω equal to ``|c(jω)|²`` (coefficients highest power first)."""
-    n = len(c) - 1
-    cj = np.array([c[i] * (1j) ** (n - i) for i in range(n + 1)])  # c(jω) as a polynomial in ω
-    prod = np.polymul(cj, np.conj(cj))
-    return np.real(prod)
-
-
-def loop_margins(L, rtol: float = 1e-7) -> LoopMargins:
+def loop_margins(L) -> LoopMargins:
     """Phase margins, gain crossovers and time-delay margin of ``L(s) = N(s)/D(s)``.
 
-    Recipe (nguyen_ocm.md §5.3): crossovers are the positive real roots of
-    ``|N(jω)|² − |D(jω)|² = 0``; ``PM_k = 180° + ∠L(jω_k)``; ``τ_k = PM_k[rad]/ω_k``;
-    the margins are the minima over crossovers.
+    Recipe (nguyen_ocm.md §5.3): crossovers are the gain crossovers ``|L(jω)| = 1`` — every one of
+    them, from :func:`control.stability_margins` with ``returnall=True`` (python-control finds them
+    as the positive real roots of ``|N(jω)|² − |D(jω)|²``); ``PM_k = 180° + ∠L(jω_k)``;
+    ``τ_k = PM_k[rad]/ω_k``; the margins are the minima over crossovers.  python-control has no
+    time-delay margin; the delay margins and closed-loop poles are computed here.
 
     Parameters
     ----------
     L : (num, den) or scipy.signal.lti or control.TransferFunction
         Loop transfer function (coefficients highest power first), negative feedback.
-    rtol : float
-        Relative tolerance on the imaginary part of a root for it to count as real.
 
     Returns
     -------
     LoopMargins
     """
+    import control
+
     num, den = polynomials(L)
-    d = np.polysub(_abs2_poly(num), _abs2_poly(den))
-    d = np.trim_zeros(d, "f")
-    roots = np.roots(d) if d.size > 1 else np.array([])
-    w = []
-    scale = max(1.0, float(np.max(np.abs(roots)))) if roots.size else 1.0
-    for r in roots:
-        if abs(r.imag) <= max(rtol * abs(r), 1e-9 * scale) and r.real > 0:
-            x = r.real
-            for _ in range(3):  # polish on |N|/|D| = 1 in log form
-                f = np.polyval(d, x)
-                fp = np.polyval(np.polyder(d), x)
-                if fp == 0:
-                    break
-                step = f / fp
-                if not np.isfinite(step) or abs(step) > 0.1 * x:
-                    break
-                x -= step
-            w.append(x)
-    w = np.array(sorted(set(np.round(w, 12))), dtype=float)
     cl = np.roots(np.polyadd(den, num))
     stable = bool(np.all(cl.real < 0)) if cl.size else True
+    _, pm, _, _, wgc, _ = control.stability_margins(control.tf(num, den), returnall=True)
+    order = np.argsort(wgc)
+    w, pm = np.asarray(wgc, dtype=float)[order], np.asarray(pm, dtype=float)[order]
     if w.size == 0:
         return LoopMargins(w, np.array([]), np.array([]), math.inf, math.nan, math.inf if stable else 0.0, cl, stable)
-    Ljw = np.polyval(num, 1j * w) / np.polyval(den, 1j * w)
-    ph = np.degrees(np.angle(Ljw))  # (−180, 180]
-    pm = 180.0 + ph
-    pm = (pm + 180.0) % 360.0 - 180.0
-    pm = np.where(pm <= -180.0, pm + 360.0, pm)
+    pm = np.where(pm <= -180.0, pm + 360.0, pm)  # python-control wraps to [−180, 180), LoopMargins to (−180, 180]
     tau = np.radians(np.mod(pm, 360.0)) / w
     k = int(np.argmin(pm))
     tdm = float(np.min(tau)) if stable else 0.0

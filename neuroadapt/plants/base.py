@@ -54,6 +54,11 @@ class Plant(Block):
         """Measured output ``(B, q)``; the full state by default."""
         return x
 
+    def measure(self, t: Tensor, x: Tensor, u: Tensor) -> Tensor:
+        """Output ``(B, q)`` when the input ``u`` ``(B, m)`` is known too; ``h(t, x)`` unless the
+        plant has a direct feedthrough (:class:`~neuroadapt.plants.LinearPlant` with ``D ≠ 0``)."""
+        return self.h(t, x)
+
     # -- block interface ---------------------------------------------------
     def state_decl(self):
         return {"x": StateDecl((self.n_states,))}

@@ -11,14 +11,25 @@ from .base import MatchedUncertaintyPlant, Plant
 
 @register("plant", "linear")
 class LinearPlant(Plant):
-    """Linear state space ``dx/dt = A x + B u``, ``y = C x + D u`` (D applied only to the output).
+    """Linear state space ``dx/dt = A x + B u``, ``y = C x + D u``.
 
     Parameters
     ----------
-    A : (n, n), B : (n, m), C : (q, n), optional (identity), x0 : (n,) or (B, n)
+    A : (n, n), B : (n, m)
+    C : (q, n), optional
+        Output matrix (identity).
+    D : (q, m), optional
+        Direct feedthrough (zeros).  A non-zero ``D`` makes ``y`` depend on ``u`` at the same
+        instant; the closed loop evaluates the plant's output before the controller computes ``u``
+        (an algebraic loop), so :meth:`bind` refuses it there.  It is used where ``u`` is known
+        when ``y`` is read: :meth:`measure`, the python-control adapter
+        (:func:`neuroadapt.interop.control.plant_to_nlsys`) and the gymnasium environment.
+    x0 : (n,) or (B, n)
+
+    See :meth:`from_ss` to build one from a python-control or scipy state-space object.
     """
 
-    def __init__(self, A, B, C=None, x0=None):
+    def __init__(self, A, B, C=None, D=None, x0=None):
         A = as_tensor(A, "plant.A", ndim=2)
         Bm = as_tensor(B, "plant.B")
         if Bm.ndim == 1:
@@ -34,15 +45,58 @@ class LinearPlant(Plant):
         if C.shape[1] != self.n_states:
             raise ConfigError("plant.C", f"expected {self.n_states} columns, got shape {tuple(C.shape)}")
         self.n_outputs = C.shape[0]
+        if D is None:
+            D = torch.zeros(self.n_outputs, self.n_inputs, dtype=A.dtype)
+        else:
+            D = as_tensor(D, "plant.D")
+            D = D.reshape(self.n_outputs, self.n_inputs) if D.numel() == self.n_outputs * self.n_inputs else D
+            if tuple(D.shape) != (self.n_outputs, self.n_inputs):
+                raise ConfigError("plant.D", f"expected shape ({self.n_outputs}, {self.n_inputs}), "
+                                             f"got shape {tuple(D.shape)}")
         self.register_buffer("A", A)
         self.register_buffer("B", Bm)
         self.register_buffer("C", C)
+        self.register_buffer("D", D)
+
+    @classmethod
+    def from_ss(cls, sys, x0=None) -> "LinearPlant":
+        """A plant from a continuous-time state-space object.
+
+        Parameters
+        ----------
+        sys : control.StateSpace, control.TransferFunction, scipy.signal.StateSpace or scipy.signal.lti
+            Continuous-time LTI system (a transfer function is realised with ``control.ss`` or
+            ``lti.to_ss()``).
+        x0 : (n,) or (B, n), optional
+            Initial state (zeros).
+
+        Raises
+        ------
+        ConfigError
+            ``sys``: a discrete-time system or an object that is not a state-space or LTI system.
+        """
+        from ..interop.control import state_space_matrices
+
+        A, B, C, D = state_space_matrices(sys)
+        return cls(A, B, C, D, x0=x0)
+
+    def bind(self, loop):
+        if bool((self.D != 0).any()):
+            from ..errors import BuildError
+
+            raise BuildError(f"plant.D: direct feedthrough D = {self.D.tolist()} is not zero; the loop evaluates the "
+                             f"plant output before the controller computes u (an algebraic loop), so y = C x + D u "
+                             f"cannot be formed there; use a strictly proper realisation (D = 0)")
 
     def f(self, t, x, u):
         return x @ self.A.T + u @ self.B.T
 
     def h(self, t, x):
         return x @ self.C.T
+
+    def measure(self, t, x, u):
+        """``y = C x + D u`` (Shapes: x (B, n), u (B, m) -> y (B, q))."""
+        return x @ self.C.T + u @ self.D.T
 
     def nominal_linear_model(self):
         return self.A.clone(), self.B.clone()
