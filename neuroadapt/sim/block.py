@@ -101,6 +101,16 @@ class Block(nn.Module):
     def exact_update(self, t: Tensor, dt: float, s: State, sig: Signals) -> State:
         return {}
 
+    def __repr__(self) -> str:
+        from ..interop.display import as_text, block_summary
+
+        return as_text(*block_summary(self))
+
+    def _repr_html_(self) -> str:
+        from ..interop.display import as_html, block_summary
+
+        return as_html(*block_summary(self))
+
     def forward(self, *args, **kwargs):  # pragma: no cover - blocks are not called directly
         raise TypeError(f"{type(self).__name__} is a loop block; run it with neuroadapt.sim.ClosedLoop")
 

@@ -91,6 +91,23 @@ class SimResult:
 
         return compute_metrics(self, **kwargs)
 
+    def metrics_frame(self, metrics=None, params=None, **kwargs):
+        """Metrics as a :class:`pandas.DataFrame`, one row per member (extra ``[data]``); see
+        :func:`neuroadapt.interop.data.metrics_frame`."""
+        from ..interop.data import metrics_frame
+
+        return metrics_frame(self, metrics, params, **kwargs)
+
+    def __repr__(self) -> str:
+        from ..interop.display import as_text, result_summary
+
+        return as_text(*result_summary(self))
+
+    def _repr_html_(self) -> str:
+        from ..interop.display import as_html, result_summary
+
+        return as_html(*result_summary(self))
+
 
 class ClosedLoop:
     """Plant + controller (+ reference, reference model, observer, actuators) as one system.
@@ -139,6 +156,16 @@ class ClosedLoop:
         for blk in self.blocks.values():
             blk.bind(self)
         self._layout()
+
+    def __repr__(self) -> str:
+        from ..interop.display import as_text, loop_summary
+
+        return as_text(*loop_summary(self))
+
+    def _repr_html_(self) -> str:
+        from ..interop.display import as_html, loop_summary
+
+        return as_html(*loop_summary(self))
 
     # ------------------------------------------------------------------ layout
     def _layout(self):

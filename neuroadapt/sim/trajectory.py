@@ -91,6 +91,30 @@ class Trajectory:
         out.update({k: self.signals[k] for k in self.signals})
         return out
 
+    def to_xarray(self, signals=None, config=None):
+        """The run as an :class:`xarray.Dataset` (dims ``time``, ``member``, ``<name>.component``; extra
+        ``[data]``); see :func:`neuroadapt.interop.data.to_xarray`."""
+        from ..interop.data import to_xarray
+
+        return to_xarray(self, signals, config)
+
+    def to_timeresponse(self, outputs="y", states="plant.x", inputs="u_plant", title=None):
+        """The run as :class:`control.TimeResponseData`, one trace per member; see
+        :func:`neuroadapt.interop.control.to_timeresponse`."""
+        from ..interop.control import to_timeresponse
+
+        return to_timeresponse(self, outputs, states, inputs, title)
+
+    def __repr__(self) -> str:
+        from ..interop.display import as_text, trajectory_summary
+
+        return as_text(*trajectory_summary(self))
+
+    def _repr_html_(self) -> str:
+        from ..interop.display import as_html, trajectory_summary
+
+        return as_html(*trajectory_summary(self))
+
     def member(self, b: int) -> "Trajectory":
         """The trajectory of batch member ``b`` alone (batch dimension kept, of size 1)."""
         return Trajectory(self.t, {k: self.signals[k][:, b:b + 1] for k in self.signals}, dict(self.meta, batch=1))
