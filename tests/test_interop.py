@@ -222,3 +222,112 @@ def test_loop_and_block_reprs_name_slots_states_and_buffers():
     assert b.splitlines()[0] == "LinearPlant (slot 'plant')"
     assert "x (2,) continuous" in b and "A (2, 2)" in b and "D (1, 1)" in b
     assert "<table>" in plant._repr_html_() and "<table>" in loop._repr_html_()
+
+
+# ============================================================================ gymnasium
+def _gym_parts(x0=(0.5, 0.0)):
+    plant = na.LinearPlant(A2, B2, x0=list(x0))
+    return plant, na.ReferenceModel.second_order(2.0, 0.7), na.Step(1.0)
+
+
+def test_single_env_passes_gymnasium_env_checker():
+    pytest.importorskip("gymnasium")
+    import warnings
+
+    from gymnasium.utils.env_checker import check_env
+
+    from neuroadapt.interop.gym import TrackingEnv
+
+    env = TrackingEnv(*_gym_parts(), dt=0.02, max_steps=50, R=0.1, u_low=-5.0, u_high=5.0, x0_spread=0.2)
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        check_env(env, skip_render_check=True)
+    # what is left are gymnasium's advice on a normalised action box and a finite observation box: u is the
+    # plant's own input and the state is unbounded, both by design
+    advice = ("symmetric and normalized space", "maximum value is infinity", "minimum value is -infinity")
+    others = [str(w.message) for w in caught if not any(a in str(w.message) for a in advice)]
+    assert not others
+
+
+def test_env_step_matches_the_exact_solution_and_the_reward_formula():
+    pytest.importorskip("gymnasium")
+    from neuroadapt.interop.gym import TrackingEnv
+
+    Q, R, dt, u, sub = np.diag([2.0, 0.5]), 0.3, 0.05, 0.8, 5
+    env = TrackingEnv(*_gym_parts(x0=(0.4, -0.2)), dt=dt, substeps=sub, Q=Q, R=R)
+    obs0, _ = env.reset(seed=0)
+    assert np.allclose(obs0, [0.4, -0.2, 0.0, 0.0, 1.0])
+    obs1, rew, term, trunc, _ = env.step(np.array([u]))
+    # plant: x(dt) = expm(M dt) [x0; u] with M = [[A, B], [0, 0]]; reference model the same with r = 1.
+    # On a linear system with a held input, an RK4 step of h is the degree-4 Taylor polynomial of expm(M h).
+    def M(A, Bm):
+        return np.block([[A, Bm], [np.zeros((1, 3))]])
+
+    def rk4(Mx, h):
+        Z = Mx * h
+        return np.linalg.matrix_power(np.eye(3) + Z + Z @ Z / 2 + Z @ Z @ Z / 6 + Z @ Z @ Z @ Z / 24, sub)
+
+    Mp, Mm = M(A2, B2), M(np.array([[0.0, 1.0], [-4.0, -2.8]]), np.array([[0.0], [4.0]]))
+    z, zm = np.array([0.4, -0.2, u]), np.array([0.0, 0.0, 1.0])
+    assert np.abs(obs1[:2] - (rk4(Mp, dt / sub) @ z)[:2]).max() < 1e-14
+    assert np.abs(obs1[2:4] - (rk4(Mm, dt / sub) @ zm)[:2]).max() < 1e-14
+    assert np.abs(obs1[:2] - (scipy.linalg.expm(Mp * dt) @ z)[:2]).max() < 1e-10
+    assert np.abs(obs1[2:4] - (scipy.linalg.expm(Mm * dt) @ zm)[:2]).max() < 1e-9  # RK4 error (2.5e-10 here)
+    e0 = np.array([0.4, -0.2])
+    assert rew == pytest.approx(-(e0 @ Q @ e0) - R * u * u, rel=1e-14)
+    assert not term and not trunc
+
+
+def test_vector_env_members_equal_single_envs_and_autoreset_on_the_next_step():
+    pytest.importorskip("gymnasium")
+    from neuroadapt.interop.gym import TrackingEnv, TrackingVectorEnv
+
+    parts = _gym_parts()
+    kw = dict(dt=0.02, max_steps=4, R=0.1, x0_spread=0.3)
+    venv = TrackingVectorEnv(*parts, num_envs=3, **kw)
+    assert venv.observation_space.shape == (3, 5) and venv.action_space.shape == (3, 1)
+    assert venv.single_observation_space.shape == (5,)
+    obs, info = venv.reset(seed=7)
+    assert obs.shape == (3, 5) and obs.dtype == np.float64 and obs in venv.observation_space
+    singles = [TrackingEnv(*parts, **kw) for _ in range(3)]
+    sobs = [s.reset(seed=7 + i)[0] for i, s in enumerate(singles)]
+    assert np.array_equal(obs, np.stack(sobs))
+    rng = np.random.default_rng(1)
+    for k in range(4):
+        a = rng.normal(size=(3, 1))
+        obs, rew, term, trunc, _ = venv.step(a)
+        for i, s in enumerate(singles):
+            o, r, te, tr, _ = s.step(a[i])
+            assert np.array_equal(obs[i], o) and rew[i] == r and term[i] == te and trunc[i] == tr
+        assert rew.shape == (3,) and term.dtype == bool and trunc.dtype == bool
+    assert trunc.all() and not term.any()  # max_steps = 4
+    obs, rew, term, trunc, _ = venv.step(np.zeros((3, 1)))  # next-step autoreset
+    assert np.all(rew == 0.0) and not term.any() and not trunc.any()
+    assert np.allclose(obs[:, 2:], [[0.0, 0.0, 1.0]] * 3)  # x_m(0) = 0, r(0) = 1
+    before = obs.copy()
+    obs, _ = venv.reset(options={"reset_mask": np.array([False, True, False])})
+    assert np.array_equal(obs[[0, 2]], before[[0, 2]]) and obs[1, 0] != before[1, 0]
+
+
+def test_vector_env_terminates_a_diverging_member_only():
+    pytest.importorskip("gymnasium")
+    from neuroadapt.interop.gym import TrackingVectorEnv
+
+    plant = na.LinearPlant([[1.0]], [[1.0]], x0=[[0.1], [5.0]])  # unstable: x(t) = x0 e^t
+    venv = TrackingVectorEnv(plant, na.ReferenceModel.first_order(-1.0, 1.0), num_envs=2, dt=0.1, bound=5.3)
+    venv.reset(seed=0)
+    _, _, term, _, _ = venv.step(np.zeros((2, 1)))
+    assert term.tolist() == [False, True]
+
+
+def test_gym_env_rejects_bad_input():
+    pytest.importorskip("gymnasium")
+    from neuroadapt.interop.gym import TrackingVectorEnv
+
+    plant, ref, r = _gym_parts()
+    with pytest.raises(ConfigError, match="ref_model"):
+        TrackingVectorEnv(plant, na.ReferenceModel.first_order(), r)
+    with pytest.raises(ConfigError, match="num_envs"):
+        TrackingVectorEnv(plant, ref, r, num_envs=0)
+    with pytest.raises(ConfigError, match="per-member"):
+        TrackingVectorEnv(na.WingRock(W_true=np.zeros((2, 6, 1))), ref, r, num_envs=2)
