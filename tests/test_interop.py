@@ -331,3 +331,22 @@ def test_gym_env_rejects_bad_input():
         TrackingVectorEnv(plant, ref, r, num_envs=0)
     with pytest.raises(ConfigError, match="per-member"):
         TrackingVectorEnv(na.WingRock(W_true=np.zeros((2, 6, 1))), ref, r, num_envs=2)
+
+
+def test_hdf5_without_h5py_names_the_extra(monkeypatch, tmp_path):
+    import importlib
+
+    real = importlib.import_module
+
+    def no_h5py(name, *a, **k):
+        if name == "h5py":
+            raise ImportError("No module named 'h5py'")
+        return real(name, *a, **k)
+
+    monkeypatch.setattr(importlib, "import_module", no_h5py)
+    with pytest.raises(MissingDependency, match=r'neuroadapt\[hdf5\]'):
+        na.Trajectory.open(str(tmp_path / "run.h5"))
+    loop = ClosedLoop(na.LinearPlant([[-1.0]], [[1.0]], x0=[1.0]), ConstantInput(0.0))
+    with pytest.raises(MissingDependency, match=r'neuroadapt\[hdf5\]'):
+        loop.simulate(0.01, 1e-3, compile=False, stream_to=str(tmp_path / "run.h5"))
+    assert list(tmp_path.iterdir()) == []  # nothing half-written left behind

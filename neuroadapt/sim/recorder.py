@@ -103,14 +103,16 @@ class StreamRecorder(Recorder):
         self.buf_t: list = []
         self.buf: Dict[str, list] = {}
         self.written = 0
+        if self.kind == "h5":  # before anything is created on disk
+            from ..interop._optional import require
+
+            h5py = require("h5py", "hdf5", "streaming a run to an HDF5 file")
         d = os.path.dirname(os.path.abspath(self.path))
         os.makedirs(d, exist_ok=True)
         self.tmpdir = tempfile.mkdtemp(prefix=".stream-", dir=d)
         self.files: Dict[str, object] = {}
         self.h5 = None
         if self.kind == "h5":
-            import h5py
-
             self.h5_path = os.path.join(self.tmpdir, "traj.h5")
             self.h5 = h5py.File(self.h5_path, "w")
             self.h5.create_dataset("t", shape=(self.n,), dtype="f8")

@@ -138,7 +138,9 @@ class Trajectory:
         """Open a trajectory file lazily: ``t`` and ``meta`` now, each signal when first accessed."""
         low = str(path).lower()
         if low.endswith((".h5", ".hdf5")):
-            import h5py
+            from ..interop._optional import require
+
+            h5py = require("h5py", "hdf5", "reading an HDF5 trajectory")
 
             with h5py.File(path, "r") as f:
                 meta = json.loads(f.attrs["meta"])
