@@ -222,6 +222,9 @@ def test_loop_and_block_reprs_name_slots_states_and_buffers():
     assert b.splitlines()[0] == "LinearPlant (slot 'plant')"
     assert "x (2,) continuous" in b and "A (2, 2)" in b and "D (1, 1)" in b
     assert "<table>" in plant._repr_html_() and "<table>" in loop._repr_html_()
+    # a controller whose state shape comes from the loop still has a repr before it is in one
+    mrac = na.MRAC(na.GaussianRBF.grid([-1.0, -1.0], [1.0, 1.0], 3, 0.8, True), na.AdaptiveLaw(10.0, [na.Gradient()]))
+    assert "known once the block is in a loop" in repr(mrac) and "network GaussianRBF" in repr(mrac)
 
 
 # ============================================================================ gymnasium

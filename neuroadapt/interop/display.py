@@ -120,7 +120,11 @@ def loop_summary(loop) -> Tuple[str, Rows]:
 def block_summary(block) -> Tuple[str, Rows]:
     title = type(block).__name__ + (f" (slot {block.slot!r})" if block.slot else "")
     rows = []
-    decl = block.state_decl()
+    try:
+        decl = block.state_decl()
+    except (AttributeError, KeyError, TypeError, ValueError):  # shapes some blocks learn from the loop
+        decl = None
+        rows.append(("states", "known once the block is in a loop"))
     if decl:
         rows.append(("states", _names(f"{k} {_shape(d.shape)} {d.kind}" for k, d in decl.items())))
     bufs = [f"{k} {_shape(v.shape)}" for k, v in block.named_buffers()]

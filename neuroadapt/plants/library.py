@@ -4,7 +4,7 @@ from __future__ import annotations
 import torch
 
 from .._validate import as_tensor, nonneg, positive
-from ..errors import ConfigError
+from ..errors import BuildError, ConfigError
 from ..registry import register
 from .base import MatchedUncertaintyPlant, Plant
 
@@ -82,8 +82,6 @@ class LinearPlant(Plant):
 
     def bind(self, loop):
         if bool((self.D != 0).any()):
-            from ..errors import BuildError
-
             raise BuildError(f"plant.D: direct feedthrough D = {self.D.tolist()} is not zero; the loop evaluates the "
                              f"plant output before the controller computes u (an algebraic loop), so y = C x + D u "
                              f"cannot be formed there; use a strictly proper realisation (D = 0)")
