@@ -332,6 +332,8 @@ def test_gym_env_rejects_bad_input():
         TrackingVectorEnv(plant, na.ReferenceModel.first_order(), r)
     with pytest.raises(ConfigError, match="num_envs"):
         TrackingVectorEnv(plant, ref, r, num_envs=0)
+    with pytest.raises(ConfigError, match="reference: per-member"):
+        TrackingVectorEnv(plant, ref, na.Step([[1.0], [2.0]]), num_envs=2)
     with pytest.raises(ConfigError, match="per-member"):
         TrackingVectorEnv(na.WingRock(W_true=np.zeros((2, 6, 1))), ref, r, num_envs=2)
 

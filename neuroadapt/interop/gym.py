@@ -98,7 +98,11 @@ class _Tracking:
                 raise ConfigError("reference", "needed: the reference model does not say its input size (B_m)")
             self.p = int(B_m.shape[1])
         else:
-            self.p = int(torch.as_tensor(reference(torch.zeros((), dtype=self.dtype))).reshape(-1).shape[0])
+            r0 = torch.atleast_2d(torch.as_tensor(reference(torch.zeros((), dtype=self.dtype))))
+            if r0.shape[0] != 1:
+                raise ConfigError("reference", f"per-member commands ({r0.shape[0]} rows) are not supported by the "
+                                               f"environment; give one command for every member")
+            self.p = int(r0.shape[-1])
         self.Q = torch.eye(self.n, dtype=self.dtype) if Q is None else as_tensor(Q, "Q", ndim=2)
         if tuple(self.Q.shape) != (self.n, self.n):
             raise ConfigError("Q", f"expected shape ({self.n}, {self.n}), got {tuple(self.Q.shape)}")
