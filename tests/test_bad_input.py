@@ -495,3 +495,59 @@ def test_float32_block_in_a_float64_loop_is_named():
     with pytest.raises(ConfigError) as info:
         loop.simulate(**kw)
     assert "float32" in str(info.value) and "centres" in str(info.value)
+
+
+# ---------------------------------------------------------------------------- wiring
+def test_a_declared_read_no_block_writes_is_a_build_error_naming_the_reader():
+    from neuroadapt.controllers.base import Controller
+    from neuroadapt.errors import BuildError
+    from neuroadapt.plants.library import WingRock
+    from neuroadapt.sim import ClosedLoop
+
+    class NeedsFilter(Controller):
+        reads = ("y_filtered",)
+        writes = ("u",)
+
+        def output(self, t, s, sig):
+            return {"u": 0 * sig["y_filtered"]}
+
+    with pytest.raises(BuildError) as info:
+        ClosedLoop(WingRock(), NeedsFilter())
+    msg = str(info.value)
+    assert "controller (NeedsFilter) reads signal 'y_filtered'" in msg and "no block of this loop writes it" in msg
+    assert "x, y" in msg  # what was written before it
+
+
+def test_a_read_written_only_later_names_both_blocks():
+    from neuroadapt.config import build
+    from neuroadapt.errors import BuildError
+    from neuroadapt.plants.library import WingRock
+    from neuroadapt.sim import ClosedLoop
+
+    class FeedthroughWingRock(WingRock):
+        """Its output reads the command, which the controller writes only after the plant."""
+
+        reads = ("u",)
+        writes = ("x", "y")
+
+        def output(self, t, s, sig):
+            return {"x": s["x"], "y": s["x"][:, :1] + 0 * sig["u"]}
+
+    loop, _ = build(BASE)
+    with pytest.raises(BuildError) as info:
+        ClosedLoop(FeedthroughWingRock(), loop.controller, reference=loop.reference, ref_model=loop.ref_model)
+    msg = str(info.value)
+    assert "plant (FeedthroughWingRock) reads signal 'u'" in msg and "controller (MRAC) writes it" in msg
+
+
+def test_an_undeclared_subclass_output_is_not_checked_against_its_parents_declaration():
+    from neuroadapt.plants.library import WingRock
+
+    class Extra(WingRock):
+        def output(self, t, s, sig):
+            out = super().output(t, s, sig)
+            out["energy"] = (s["x"] ** 2).sum(1, keepdim=True)
+            return out
+
+    assert WingRock().declared("writes") == ("x", "y")
+    assert Extra().declared("writes") is None

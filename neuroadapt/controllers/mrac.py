@@ -78,6 +78,9 @@ class MRAC(Controller):
     def initial_state(self, batch, dtype, device):
         return {"Theta": self.Theta0.to(dtype=dtype, device=device)}
 
+    reads = ("xhat|x", "x_m", "r")
+    writes = ("u", "e", "u_ad", "phi")
+
     def output(self, t, s, sig):
         x = self.measurement(sig)
         x_m = sig["x_m"]

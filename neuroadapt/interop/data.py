@@ -100,8 +100,9 @@ def metrics_frame(result, metrics: Optional[Mapping] = None, params: Optional[Ma
     metrics : mapping, optional
         Metrics to tabulate (``result.metrics(**metric_kwargs)`` by default).
     params : mapping of str -> scalar or (B,), optional
-        Parameter columns (the swept ``Gamma``, ``nu`` …), placed first.  A ``"params"`` mapping inside
-        the metrics is used the same way.
+        Parameter columns (the swept ``Gamma``, ``nu`` …), placed first.  The ``"member_params"`` mapping
+        that ``neuroadapt run`` puts in its metrics (each member's own value of every per-member field) is
+        used the same way.
     **metric_kwargs
         Passed to :meth:`SimResult.metrics` (``hf_cutoff`` …).
 
@@ -116,7 +117,7 @@ def metrics_frame(result, metrics: Optional[Mapping] = None, params: Optional[Ma
     B = int(len(result.diverged))
     m = dict(result.metrics(**metric_kwargs) if metrics is None else metrics)
     cols = {}
-    for source in (params or {}, m.pop("params", None) or {}):
+    for source in (params or {}, m.pop("member_params", None) or {}):
         for k, v in source.items():
             c = _columns(k, v, B)
             if not c:

@@ -167,6 +167,9 @@ class Luenberger(Observer):
     def initial_state(self, batch, dtype, device):
         return {"xhat": self.xhat0.to(dtype=dtype, device=device)}
 
+    reads = ()
+    writes = ("xhat", "yhat")
+
     def output(self, t, s, sig):
         xh = s["xhat"]
         return {"xhat": xh, "yhat": xh @ self.C.T.to(xh.dtype)}

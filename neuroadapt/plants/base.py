@@ -66,6 +66,9 @@ class Plant(Block):
     def initial_state(self, batch, dtype, device):
         return {"x": self.x0.to(dtype=dtype, device=device)}
 
+    reads = ()
+    writes = ("x", "y")
+
     def output(self, t, s, sig):
         x = s["x"]
         return {"x": x, "y": self.h(t, x)}

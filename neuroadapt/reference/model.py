@@ -66,6 +66,9 @@ class ReferenceModel(Block):
     def initial_state(self, batch, dtype, device):
         return {"x_m": self.x_m0.to(dtype=dtype, device=device)}
 
+    reads = ()
+    writes = ("x_m",)
+
     def output(self, t, s, sig):
         return {"x_m": s["x_m"]}
 

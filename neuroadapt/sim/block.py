@@ -20,7 +20,7 @@ Every state tensor is ``(B, *shape)`` with ``B`` the batch size; every signal is
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Dict, Mapping
+from typing import Dict, Mapping, Optional, Tuple
 
 import torch
 from torch import nn
@@ -79,6 +79,12 @@ class Block(nn.Module):
     #: Set by the loop: the slot this block occupies ("plant", "ref", "ctrl", "obs", "act").
     slot: str = ""
     has_exact_update: bool = False
+    #: Signals :meth:`output` reads, declared beside the ``output`` that reads them (``"xhat|x"``: either);
+    #: checked when the loop is built against what the blocks before it write.  ``None``: not declared.
+    reads: Optional[Tuple[str, ...]] = None
+    #: Signals :meth:`output` writes, declared beside it.  ``None``: not declared (then no read after this
+    #: block is refused on its account).
+    writes: Optional[Tuple[str, ...]] = None
 
     def state_decl(self) -> Mapping[str, StateDecl]:
         return {}
@@ -91,6 +97,15 @@ class Block(nn.Module):
 
     def output(self, t: Tensor, s: State, sig: Signals) -> Signals:
         return {}
+
+    def declared(self, what: str) -> Optional[Tuple[str, ...]]:
+        """``reads`` or ``writes`` as declared by the class that defines this block's ``output`` (a subclass
+        that overrides ``output`` without declaring them has undeclared signals, never its parent's)."""
+        for cls in type(self).__mro__:
+            if "output" in cls.__dict__:
+                value = cls.__dict__.get(what)
+                return None if value is None else tuple(value)
+        return ()
 
     def derivative(self, t: Tensor, s: State, sig: Signals) -> State:
         return {}

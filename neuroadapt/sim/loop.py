@@ -271,7 +271,36 @@ class ClosedLoop:
             blk.slot = slot
         for blk in self.blocks.values():
             blk.bind(self)
+        self._check_wiring()
         self._layout()
+
+    def _check_wiring(self) -> None:
+        """Refuse a block whose declared reads (:attr:`Block.reads`) are not written before it in the loop
+        order (reference → reference model → plant → observer → controller → actuators), naming the reader
+        and, when a later block writes the signal, that block too."""
+        order = [(sec, blk) for sec, blk in self._sections() if sec != "reference"]
+        order = [o for o in order if not o[0].startswith("actuators")] + \
+                [o for o in order if o[0].startswith("actuators")]
+        written = {"t"} | ({"r"} if self.reference is not None else set())
+        complete = True  # every block so far declared what it writes
+        for i, (sec, blk) in enumerate(order):
+            for want in blk.declared("reads") or ():
+                options = want.split("|")
+                if any(o in written for o in options) or not complete:
+                    continue
+                later = [f"{s2} ({type(b2).__name__})" for s2, b2 in order[i + 1:]
+                         if set(options) & set(b2.declared("writes") or ())]
+                where = (f"; {later[0]} writes it, but only after {sec} in the loop order" if later else
+                         "; no block of this loop writes it")
+                raise BuildError(f"{sec} ({type(blk).__name__}) reads signal {want!r}{where} (written before it: "
+                                 f"{', '.join(sorted(written))})")
+            w = blk.declared("writes")
+            if w is None:
+                complete = False
+            else:
+                written |= set(w)
+            if blk.slot == "ctrl":
+                written |= {"u_cmd", "u_plant"}
 
     def __repr__(self) -> str:
         from ..interop.display import as_text, loop_summary
