@@ -38,7 +38,6 @@ from __future__ import annotations
 import logging
 import math
 import os
-import time as _time
 import types
 from dataclasses import dataclass, field
 from typing import Dict, List, Optional, Sequence
@@ -48,8 +47,9 @@ import torch
 
 from ..errors import BuildError, ConfigError
 from .block import Block, Signals, StateDecl, batched
-from .engine import ACC_NAMES, REASONS, RunPlan, StepProgram, compile_available, compiled_runner, warn_once
+from .engine import ACC_NAMES, REASONS, RunPlan, StepProgram, compile_available, warn_once
 from .recorder import make_recorder
+from .runners import make_runner
 from .spec import EngineOptions, Recording, SimSpec, show, spec_fields
 from .trajectory import Trajectory
 
@@ -689,21 +689,12 @@ class ClosedLoop:
             prog = StepProgram(self, plan)
             carry = prog.initial_carry(y, disc, sig0["u"].reshape(B, p_u).to(dtype))
 
-            # engine
+            # engine: chosen before the loop; the runner compiles (or falls back) on its own
             engine, reason = self._choose_engine(compile, n_steps, B, device)
-            runner = None
-            layout = None
-            compile_s = 0.0
+            runner = make_runner(engine, prog, reason, block_size, device)
             n_rec = n_steps // record_every + 1
             recorder = make_recorder(n_rec, stream_to, stream_chunk)
             cap = int(chunk_steps) if chunk_steps else 20000
-            if cap < 1:
-                raise ConfigError("sim.chunk_steps", f"must be >= 1, got {chunk_steps!r}")
-
-            def eager_run(k0, k1, c):
-                for k in range(k0, k1):
-                    c = prog.step(k, k0, c)
-                return c
 
             bar = None
             if progress:
@@ -727,38 +718,13 @@ class ClosedLoop:
                     if rec_now:
                         st = prog.record_states(carry["y"], {key: carry["disc/" + key] for key in prog.disc_keys})
                         st = {n: to_np(v) for n, v in st.items()}
-                    if engine == "compiled" and runner is None:
-                        tic = _time.perf_counter()
-                        try:
-                            runner, layout = compiled_runner(prog, carry, block_size)
-                            k1 = k + 1  # the first call compiles: one step, so its time is the compile time
-                            carry = runner(k, k1, carry)
-                            if device.type == "cuda":
-                                torch.cuda.synchronize(device)
-                        except Exception as exc:  # compilation unavailable or failed: eager, one warning
-                            if runner is not None:
-                                runner.close()
-                            runner = None
-                            layout = None
-                            engine = "eager"
-                            reason = f"{type(exc).__name__}: {str(exc).strip().splitlines()[0][:300]}" \
-                                if str(exc).strip() else type(exc).__name__
-                            warn_once("compile-failed:" + reason,
-                                      f"neuroadapt: compiled engine unavailable ({reason}); running the eager "
-                                      f"engine instead (same results, slower)")
-                            compile_s += _time.perf_counter() - tic
-                            continue
-                        compile_s += _time.perf_counter() - tic
-                    else:
-                        tic = _time.perf_counter()
-                        carry = runner(k, k1, carry) if runner is not None else eager_run(k, k1, carry)
-                        if device.type == "cuda":
-                            torch.cuda.synchronize(device)
-                        wall += _time.perf_counter() - tic
+                    carry, k1, step_s = runner.advance(k, k1, carry)
+                    if step_s is not None:
+                        wall += step_s
                         steps_timed += k1 - k
                         if not estimated and (steps_timed >= 200 or wall > 2.0):
                             estimated = True
-                            _say_if_long(wall / steps_timed * (n_steps - k1), engine, wall / steps_timed)
+                            _say_if_long(wall / steps_timed * (n_steps - k1), runner.engine, wall / steps_timed)
                     if rec_now:
                         st.update({s: to_np(carry["rec/" + s]) for s in rec_sig})
                         recorder.append(k * dt, st)
@@ -788,14 +754,13 @@ class ClosedLoop:
                 meta = {"dt": dt, "record_every": record_every, "batch": B, "method": method, "T": T,
                         "control_period": control_period, "held": held,
                         "delay_steps": d_steps.cpu().tolist() if delay is not None else None,
-                        "engine": engine, "dtype": str(dtype).replace("torch.", ""), "device": str(device)}
+                        "engine": runner.engine, "dtype": str(dtype).replace("torch.", ""), "device": str(device)}
                 traj = recorder.finish(meta)
             except BaseException:
                 recorder.abort()
                 raise
             finally:
-                if runner is not None:
-                    runner.close()
+                runner.close()
 
         accum = {k: v.detach().cpu().numpy() for k, v in acc.items()}
         accum["T"] = np.array(T)
@@ -806,13 +771,8 @@ class ClosedLoop:
         dtime = np.where(ds >= 0, ds * dt, np.nan)
         reasons = [REASONS[int(r)] for r in carry["div_reason"].cpu().numpy()]
         info = {"n_steps": n_steps, "steps_per_s": steps_timed / max(wall, 1e-12) if steps_timed else 0.0,
-                "engine": engine, "compile_s": compile_s, "fallback": reason if engine == "eager" else None,
-                "timed_steps": steps_timed, "tracking_error": "x - x_m from e + (x - xhat)" if track != "e"
-                else "controller e", "notes": notes}
-        if runner is not None:
-            info["compile_cache"] = runner.cached  # "memory", "disk" or None (compiled in this run)
-            info["trace_s"] = runner.trace_s
-            info.update(layout or {})
+                **runner.info(), "timed_steps": steps_timed,
+                "tracking_error": "x - x_m from e + (x - xhat)" if track != "e" else "controller e", "notes": notes}
         return SimResult(traj, accum, ds >= 0, dtime, reasons, final_state, wall, info=info)
 
     @staticmethod

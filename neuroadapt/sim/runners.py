@@ -1,0 +1,123 @@
+"""Engines behind one interface: the loop asks a runner to advance the carry, nothing more.
+
+A runner is chosen before the stepping loop starts (:func:`make_runner`) and has one method,
+:meth:`Runner.advance` ``(k, k1, carry) -> (carry, k_reached, step_s)``: advance from step ``k``
+towards ``k1`` and say how far it got and how many seconds of steady-state stepping that took
+(``None`` for a call that compiled: the compiled runner's first call compiles and advances one step,
+so its time is the compile time).
+
+* :class:`EagerRunner` — the step program called once per step from Python;
+* :class:`CompiledRunner` — the step traced once and run in chunks inside one AOTInductor loop
+  (:func:`neuroadapt.sim.engine.compiled_runner`).  Where compilation is unavailable or fails it
+  falls back to the eager runner itself, with one warning naming the reason; the loop never sees
+  the difference (both give the same result to rounding).
+"""
+from __future__ import annotations
+
+import time
+from typing import Optional, Tuple
+
+import torch
+
+from .engine import compiled_runner, warn_once
+
+
+class Runner:
+    """Advances a :class:`~neuroadapt.sim.engine.StepProgram`'s carry (module docstring)."""
+
+    #: ``"eager"`` or ``"compiled"``: what actually runs
+    engine: str = "eager"
+    #: why the eager engine runs where the compiled one was asked for (``None`` otherwise)
+    fallback: Optional[str] = None
+    #: seconds of tracing and compilation
+    compile_s: float = 0.0
+
+    def advance(self, k: int, k1: int, carry) -> Tuple[dict, int, Optional[float]]:
+        raise NotImplementedError
+
+    def info(self) -> dict:
+        """What ``SimResult.info`` records of the engine."""
+        return {"engine": self.engine, "compile_s": self.compile_s, "fallback": self.fallback}
+
+    def close(self) -> None:
+        """Release what the runner holds (compiled packages, threads)."""
+
+
+class EagerRunner(Runner):
+    """The step program called step by step."""
+
+    def __init__(self, prog, reason: Optional[str] = None):
+        self.prog = prog
+        self.fallback = reason
+
+    def advance(self, k, k1, carry):
+        tic = time.perf_counter()
+        for kk in range(k, k1):
+            carry = self.prog.step(kk, k, carry)
+        return carry, k1, time.perf_counter() - tic
+
+
+class CompiledRunner(Runner):
+    """The compiled engine, compiling on its first call and falling back to eager on failure."""
+
+    engine = "compiled"
+
+    def __init__(self, prog, block_size: Optional[int], device: torch.device):
+        self.prog = prog
+        self.block_size = block_size
+        self.device = device
+        self._inner = None
+        self._layout: dict = {}
+        self._eager: Optional[EagerRunner] = None
+
+    def _sync(self) -> None:
+        if self.device.type == "cuda":
+            torch.cuda.synchronize(self.device)
+
+    def advance(self, k, k1, carry):
+        if self._eager is not None:
+            return self._eager.advance(k, k1, carry)
+        if self._inner is not None:
+            tic = time.perf_counter()
+            carry = self._inner(k, k1, carry)
+            self._sync()
+            return carry, k1, time.perf_counter() - tic
+        tic = time.perf_counter()
+        try:
+            self._inner, self._layout = compiled_runner(self.prog, carry, self.block_size)
+            carry = self._inner(k, k + 1, carry)  # the first call compiles: one step, timed as the compile
+            self._sync()
+        except Exception as exc:  # noqa: BLE001 - unavailable or failed: the eager engine, one warning
+            self.close()
+            self.compile_s += time.perf_counter() - tic
+            text = str(exc).strip()
+            self.fallback = f"{type(exc).__name__}: {text.splitlines()[0][:300]}" if text else type(exc).__name__
+            warn_once("compile-failed:" + self.fallback,
+                      f"neuroadapt: compiled engine unavailable ({self.fallback}); running the eager engine "
+                      f"instead (same results, slower)")
+            self.engine = "eager"
+            self._eager = EagerRunner(self.prog, self.fallback)
+            return self._eager.advance(k, k1, carry)
+        self.compile_s += time.perf_counter() - tic
+        return carry, k + 1, None
+
+    def info(self) -> dict:
+        out = super().info()
+        if self._inner is not None:
+            out["compile_cache"] = self._inner.cached  # "memory", "disk" or None (compiled in this run)
+            out["trace_s"] = self._inner.trace_s
+            out.update(self._layout or {})
+        return out
+
+    def close(self) -> None:
+        if self._inner is not None:
+            self._inner.close()
+        self._inner = None
+
+
+def make_runner(engine: str, prog, reason: Optional[str] = None, block_size: Optional[int] = None,
+                device: Optional[torch.device] = None) -> Runner:
+    """The runner of ``engine`` (``"eager"`` or ``"compiled"``, as :meth:`ClosedLoop._choose_engine` decided)."""
+    if engine == "compiled":
+        return CompiledRunner(prog, block_size, device or torch.device("cpu"))
+    return EagerRunner(prog, reason)
