@@ -247,3 +247,25 @@ def test_a_key_given_twice_in_a_shipped_config_is_an_error(tmp_path, capsys):
     f.write_text(text)
     assert cli.main(["run", str(f), "--out", str(tmp_path / "o")]) == 2
     assert "sim: given twice" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize("name", ["wingrock_luenberger", "wingrock_high_gain"])
+def test_every_mutation_of_an_observer_section_is_a_result_or_one_line(name, tmp_path):
+    """Exhaustive over the observer keys of the two observer configs (per-member poles or epsilon for a batch
+    of one, scalars where lists belong, None inside a list ...)."""
+    import io
+    from contextlib import redirect_stderr, redirect_stdout
+
+    cfg = read(os.path.join(ROOT, "configs", f"{name}.yaml"))
+    cfg["sim"].update(T=0.004, dt=1e-3, health_window=None)
+    for i, (target, _) in enumerate(p for p in _paths(cfg) if p[0][0] == "observer"):
+        for how in MUTATIONS:
+            f = tmp_path / f"m{i}_{how}.yaml"
+            f.write_text(yaml.safe_dump(_mutate(cfg, target, how)))
+            err = io.StringIO()
+            with redirect_stderr(err), redirect_stdout(io.StringIO()):
+                rc = cli.main(["run", str(f), "--out", str(tmp_path / f"o{i}_{how}"), "--no-figures"])
+            lines = err.getvalue().strip().splitlines()
+            assert rc in (0, 1, 2) and "Traceback" not in err.getvalue(), (target, how, err.getvalue())
+            if rc == 2:
+                assert len(lines) == 1, (target, how, lines)

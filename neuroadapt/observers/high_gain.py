@@ -68,6 +68,12 @@ class HighGainObserver(Observer):
         self._sat = saturation
         self._xhat0 = xhat0
 
+    def check_batch(self, batch: int) -> None:
+        """``epsilon`` holds 1 or ``batch`` values (called by the loop before a run)."""
+        if self.epsilon.numel() not in (1, batch):
+            raise ConfigError("observer.epsilon", f"has {self.epsilon.numel()} per-member values but the batch is "
+                                                  f"{batch}")
+
     def bind(self, loop):
         n = loop.plant.n_states if self._n is None else self._n
         if n != loop.plant.n_states:

@@ -36,7 +36,15 @@ def place_observer_gain(A, C, poles) -> Tensor:
     """
     A = np.asarray(torch.as_tensor(A, dtype=torch.float64))
     C = np.atleast_2d(np.asarray(torch.as_tensor(C, dtype=torch.float64)))
-    poles = np.asarray(poles, dtype=complex).reshape(-1)
+    try:
+        raw = np.asarray(poles, dtype=complex)
+    except (TypeError, ValueError):
+        raise ConfigError("observer.poles", f"expected a list of numbers, got {poles!r}") from None
+    if raw.ndim > 1 or not np.isfinite(raw).all():
+        raise ConfigError("observer.poles", f"expected a flat list of finite poles, got {raw.tolist()}")
+    poles = raw.reshape(-1)
+    if not np.allclose(np.sort_complex(poles), np.sort_complex(poles.conj())):
+        raise ConfigError("observer.poles", f"complex poles must come in conjugate pairs, got {poles.tolist()}")
     n = A.shape[0]
     if poles.size != n:
         raise ConfigError("observer.poles", f"expected {n} poles, got {poles.size}: {poles.tolist()}")

@@ -35,6 +35,7 @@ The other members are unaffected.
 """
 from __future__ import annotations
 
+import contextlib
 import logging
 import math
 import os
@@ -45,7 +46,7 @@ from typing import Dict, List, Optional, Sequence
 import numpy as np
 import torch
 
-from ..errors import BuildError, ConfigError
+from ..errors import BuildError, ConfigError, NeuroadaptError
 from .block import Block, Signals, StateDecl, batched
 from .engine import ACC_NAMES, REASONS, RunPlan, StepProgram, compile_available, warn_once
 from .recorder import make_recorder
@@ -100,6 +101,19 @@ def _say_if_long(remaining_s: float, engine: str, per_step_s: float) -> None:
         hint = "; compile: true runs long runs faster" if engine == "eager" else ""
         log.warning(f"this run is estimated to take {remaining_s / 60:.0f} more minutes "
                     f"({per_step_s * 1e3:.3g} ms per step, {engine} engine{hint})")
+
+
+@contextlib.contextmanager
+def _guard(where: str, when: str):
+    """Turn an exception that is not already a neuroadapt error into a :class:`BuildError` naming ``where``."""
+    try:
+        yield
+    except NeuroadaptError:
+        raise
+    except Exception as exc:  # noqa: BLE001 - reported with the block it came from
+        text = str(exc).strip()
+        msg = text.splitlines()[0][:300] if text else ""
+        raise BuildError(f"{where}: failed {when}: {type(exc).__name__}: {msg}") from None
 
 
 _SKIP = (type, types.FunctionType, types.MethodType, types.ModuleType, types.BuiltinFunctionType,
@@ -269,8 +283,10 @@ class ClosedLoop:
             if not isinstance(blk, Block):
                 raise BuildError(f"{slot}: expected a neuroadapt Block, got {type(blk).__name__}")
             blk.slot = slot
+        sections = {id(b): sec for sec, b in self._sections()}
         for blk in self.blocks.values():
-            blk.bind(self)
+            with _guard(f"{sections[id(blk)]} ({type(blk).__name__})", "when the loop was built"):
+                blk.bind(self)
         self._check_wiring()
         self._layout()
 
@@ -426,7 +442,7 @@ class ClosedLoop:
                     sig.update(blk.output(t0, per[blk.slot], sig))
             secs = {blk.slot: sec for sec, blk in self._sections() if sec != "reference"}
             cache: dict = {}
-            for key, slot, name, *_ in self.cont:
+            for key, slot, name, _, shape, size in self.cont:
                 where = f"{secs[slot]} ({type(self.blocks[slot]).__name__}).derivative"
                 if slot not in cache:
                     cache[slot] = self.blocks[slot].derivative(t0, per[slot], sig)
@@ -434,7 +450,11 @@ class ClosedLoop:
                 if name not in d:
                     raise BuildError(f"{key}: block {type(self.blocks[slot]).__name__} returned no derivative "
                                      f"for its continuous state {name!r}")
-                d[name].reshape(B, -1)
+                got = tuple(d[name].shape)
+                if d[name].numel() != B * size:
+                    raise BuildError(f"{where}: returns shape {got} for {key!r}, which is declared {tuple(shape)} per "
+                                     f"member (expected {(B,) + tuple(shape)}): a per-member parameter with more "
+                                     f"members than the batch ({B})?")
         except (ConfigError, BuildError):
             raise
         except KeyError as exc:
@@ -639,14 +659,15 @@ class ClosedLoop:
         d_steps = spec.delay_steps(device)
         L = int(d_steps.max().item()) + 1
         with torch.no_grad():
-            S0 = self.initial_state(B, dtype, device)
-            if state0:
-                for k, v in state0.items():
-                    if k not in S0:
-                        raise ConfigError("state0", f"unknown state {k!r}; states: {sorted(S0)}")
-                    S0[k] = batched(torch.as_tensor(v, dtype=dtype, device=device), B,
-                                    tuple(S0[k].shape[1:]), f"state0.{k}")
-            y = self.pack(S0, B).to(dtype)
+            with _guard("initial state", f"for a batch of {B}"):
+                S0 = self.initial_state(B, dtype, device)
+                if state0:
+                    for k, v in state0.items():
+                        if k not in S0:
+                            raise ConfigError("state0", f"unknown state {k!r}; states: {sorted(S0)}")
+                        S0[k] = batched(torch.as_tensor(v, dtype=dtype, device=device), B,
+                                        tuple(S0[k].shape[1:]), f"state0.{k}")
+                y = self.pack(S0, B).to(dtype)
             disc = {key: S0[key] for key, *_ in self.disc}
             t0 = torch.zeros((), dtype=dtype, device=device)
 
