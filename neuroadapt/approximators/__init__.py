@@ -3,7 +3,8 @@ from .base import Approximator
 from .fuzzy import FuzzyBasis
 from .mlp import MLP, HiddenCache
 from .rbf import GaussianRBF, KnownRegressor, PlantRegressor
+from .states import StateFeatures
 from .takagi_sugeno import TakagiSugeno
 
 __all__ = ["Approximator", "GaussianRBF", "KnownRegressor", "PlantRegressor", "MLP", "HiddenCache", "FuzzyBasis",
-           "TakagiSugeno"]
+           "TakagiSugeno", "StateFeatures"]

@@ -8,12 +8,16 @@ Importing the package registers every controller under its config ``type`` name.
 """
 from .backstepping import BacksteppingARC, DerivativeReference, SineWithDerivatives, backstepping_ac, backstepping_drc
 from .base import Controller
+from .cl_mrac import ConcurrentLearningMRAC
 from .direct_adaptive_fuzzy import (DirectAdaptiveFuzzy, FeedbackLinearization, ProductFeatures, check_p3,
                                     spooner_passino)
 from .dynamic_inversion import AffineFeatures, DynamicInversionController, pi_error_system
+from .indirect_mrac import IndirectMRAC
+from .l1 import L1Adaptive, filter_realization
 from .linear import LQRController, PID, lqr, lyapunov_P, model_matching_gains
 from .mrac import MRAC
 from .mrac_deadzone import MRACDeadZone
+from .mrac_gains import MRACGains
 from .nlp_adaptive import NLPAdaptiveController, NLPTerm, ReactorNLPController, StribeckNLPController
 from .nn_mrac import NNMRAC
 from .nn_output_feedback import NNOutputFeedback
@@ -27,4 +31,5 @@ __all__ = ["Controller", "MRAC", "NNMRAC", "LQRController", "PID", "lqr", "lyapu
            "DynamicInversionController", "AffineFeatures", "pi_error_system", "MRACDeadZone",
            "NLPAdaptiveController", "NLPTerm", "StribeckNLPController", "ReactorNLPController",
            "NNOutputFeedback", "JointPD", "ComputedTorque", "TaoBackstepping", "SmoothModification",
-           "TORABacksteppingStandIn"]
+           "TORABacksteppingStandIn", "MRACGains", "ConcurrentLearningMRAC", "L1Adaptive", "IndirectMRAC",
+           "filter_realization"]

@@ -38,6 +38,9 @@ class MRAC(Controller):
     Signals written: ``u``, ``e``, ``u_ad``, ``phi``.
     """
 
+    #: Signals the controller hands its law (a subclass that provides more extends the tuple).
+    law_signals = ("e", "x", "x_m", "r")
+
     def __init__(self, network: Approximator, law: AdaptiveLaw, Q=None, K_x=None, K_r=None, Theta0=None):
         super().__init__()
         if not isinstance(network, Approximator):
@@ -89,7 +92,7 @@ class MRAC(Controller):
         self.register_buffer("A_c", A_m.clone())
         self.register_buffer("Q", Q)
         self.n_out = m_in
-        self.law.bind({"P": P, "B": B, "A_c": A_m, "Q": Q}, {"e", "x", "x_m", "r"},
+        self.law.bind({"P": P, "B": B, "A_c": A_m, "Q": Q}, set(self.law_signals),
                       self.network.n_features, m_in, owner="MRAC")
         shape = (self.network.n_features, m_in)
         th0 = torch.zeros(shape, dtype=torch.float64) if self._Theta0 is None else self._Theta0
