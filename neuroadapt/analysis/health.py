@@ -18,6 +18,9 @@ features ``phi``:
     direction of Θ̂, the condition under which parameter drift and bursting occur.
 ``V_e``
     ``eᵀ P e`` with the controller's ``P`` (per member if ``P`` is).
+``stack_sigma_min``
+    σ_min of a concurrent-learning history stack (the controller's ``cl_sigma_min`` signal), when
+    recorded: the excitation the recorded data give, which need not come from the current signals.
 ``V``, ``V_dot``, ``V_dot_bound``
     Only when the ideal weights Θ* are known (``theta_star``, e.g. the plant's ``W_true``
     with the exact regressor): ``V = eᵀPe + tr(Θ̃ᵀ Γ⁻¹ Θ̃)``, its numerical time derivative
@@ -146,16 +149,19 @@ def adaptation_health(result, controller, window: float = 1.0, theta_star=None) 
         te, lam = window_excitation(traj["phi"], traj.sample_period, window)
         out["excitation_t"] = te
         out["excitation"] = lam
+    if "cl_sigma_min" in traj:
+        out["stack_sigma_min"] = traj["cl_sigma_min"]
     P = getattr(controller, "P", None)
     if "e" in traj and isinstance(P, torch.Tensor):
         e = traj["e"]
         Pn = P.detach().cpu().numpy()
         Ve = np.einsum("tbi,ij,tbj->tb", e, Pn, e) if Pn.ndim == 2 else np.einsum("tbi,bij,tbj->tb", e, Pn, e)
         out["V_e"] = Ve
-        if theta_star is not None and law is not None and "ctrl.Theta" in traj:
+        ts = None if theta_star is None else np.asarray(
+            theta_star.detach().cpu().numpy() if isinstance(theta_star, torch.Tensor) else theta_star, dtype=float)
+        if ts is not None and law is not None and "ctrl.Theta" in traj \
+                and ts.shape[-2:] == traj["ctrl.Theta"].shape[-2:]:  # Θ* of the same weights (not a stacked Ŵ)
             th = traj["ctrl.Theta"]
-            ts = np.asarray(theta_star.detach().cpu().numpy() if isinstance(theta_star, torch.Tensor) else theta_star,
-                            dtype=float)
             tt = th - ts  # (m, p) or (B, m, p) broadcast over the samples
             G = law.Gamma.detach().cpu().numpy()
             kind = law.gamma_kind
@@ -186,7 +192,8 @@ def health_metrics(health: Dict[str, np.ndarray], t_start: float = 0.0) -> Dict[
     """Per-member scalars of :func:`adaptation_health` for ``metrics.json``.
 
     ``weight_norm_max``; ``proj_margin_min``; ``excitation_min`` and ``excitation_final``
-    (λ_min of the window Gram, smallest over the run and at its end); ``V_e_max`` and
+    (λ_min of the window Gram, smallest over the run and at its end); ``stack_sigma_min_final``
+    (σ_min of a concurrent-learning stack at the end); ``V_e_max`` and
     ``V_e_final``; with Θ* known, ``lyapunov_V_increase_max`` (largest rise of V between
     samples, ≤ 0 up to integration error for the gradient law) and
     ``lyapunov_Vdot_excess_max`` (largest ``V̇ − (−eᵀQe)``).
@@ -204,6 +211,7 @@ def health_metrics(health: Dict[str, np.ndarray], t_start: float = 0.0) -> Dict[
     if "excitation" in health and health["excitation"].size:
         put("excitation_min", health["excitation"], lambda a: np.nanmin(a, 0))
         put("excitation_final", health["excitation"], lambda a: a[-1])
+    put("stack_sigma_min_final", health.get("stack_sigma_min"), lambda a: a[-1])
     put("V_e_max", health.get("V_e"), lambda a: np.nanmax(a[sel], 0))
     put("V_e_final", health.get("V_e"), lambda a: a[-1])
     if "V" in health and health["V"].shape[0] > 1:

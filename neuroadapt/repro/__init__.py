@@ -31,6 +31,7 @@ PAPERS = {
     "annaswamy2001": "neuroadapt.repro.annaswamy2001",
     "tao2001": "neuroadapt.repro.tao2001",
     "ordonez2001": "neuroadapt.repro.ordonez2001",
+    "adaptive_classics": "papers_repro.adaptive_classics",
 }
 
 

@@ -1,0 +1,1 @@
+"""Paper reproductions and studies run by ``neuroadapt reproduce <id>`` (one subpackage per id)."""
