@@ -6,7 +6,8 @@
 # The stack holds 20 points (phi_f, Delta_f) of the model error filtered by 1/(tau s + 1), recorded every
 # 50 ms when new (novelty 5 %) under the singular-value-maximising rule.  The reference is a doublet
 # (+1 on [0, 2) s, -1 on [2, 4) s, then 0): not persistently exciting after 4 s, where the gradient law
-# alone stalls.  Gamma * weight * lambda_max(Z^T Z) stays inside RK4's limit at dt = 5 ms.  See
+# alone stalls.  Gamma * weight = 5 at dt = 5 ms keeps the CL term's rate Gamma * weight * lambda_max(Z^T Z)
+# inside RK4's limit (Gamma * weight = 30 at 10 ms diverged).  See
 # papers_repro/adaptive_classics (claim CL1) for the measurement.
 name: wingrock_cl
 description: wing rock, exact regressor, MRAC + concurrent learning (Gamma = 5, 20-point stack), doublet

@@ -38,6 +38,12 @@ def _fmt(v, nd=3):
     return f"{v:.{nd}g}"
 
 
+def _margins(dm: dict, idx=None) -> str:
+    """Delay margins in ms, ``≥`` where no probe up to the largest was unstable."""
+    idx = range(len(dm["lo"])) if idx is None else idx
+    return ", ".join(("≥ " if not np.isfinite(dm["hi"][i]) else "") + f"{dm['lo'][i] * 1e3:.0f}" for i in idx)
+
+
 def claims_from(res: dict, quick: bool) -> List[Claim]:
     out = []
     g = res["gains"]
@@ -60,10 +66,14 @@ def claims_from(res: dict, quick: bool) -> List[Claim]:
     sup = ", ".join(f"{_fmt(s)}" for s in L["sup_x_tilde"])
     meas = f"slope {L['slope']:.3f} (sup‖x̃‖ = {sup} at Γ = {', '.join(f'{g:g}' for g in L['Gamma'])})"
     if "hf_mrac" in L:
-        hf_ok = max(L["hf_l1"]) <= 0.05 and L["hf_mrac"][-1] > L["hf_l1"][-1]
+        l1_bounded = max(L["hf_l1"]) <= 0.05
+        contrast = L["hf_mrac"][-1] > L["hf_l1"][-1]
         meas += (f"; HF(u > {L['hf_cutoff']:g} rad/s) L1 {', '.join(_fmt(v, 2) for v in L['hf_l1'])}, MRAC "
                  f"{', '.join(_fmt(v, 2) for v in L['hf_mrac'])}")
-        status = verdict(slope_ok and hf_ok)
+        # the contrast needs MRAC's undelayed control to oscillate at large Γ; where it does not (REPORT.md,
+        # L1-1), the L1 half is measured and the contrast is NOT REPRODUCED rather than failed
+        status = verdict(slope_ok and l1_bounded) if not (slope_ok and l1_bounded) else \
+            ("PASS" if contrast else "NOT REPRODUCED")
     else:
         meas += f"; HF(u) L1 {', '.join(_fmt(v, 2) for v in L['hf_l1'])} (MRAC contrast: full mode)"
         status = verdict(slope_ok)
@@ -75,8 +85,9 @@ def claims_from(res: dict, quick: bool) -> List[Claim]:
         ok = l1[-1] >= 0.02 and l1[-1] >= 3 * mr[-1]
         out.append(Claim("L1-2", "time-delay margin at large Γ: L1 bounded away from 0, MRAC → 0",
                          "L1 ≥ 20 ms and ≥ 3× MRAC at Γ = 1e4",
-                         f"L1 {', '.join(f'{v * 1e3:.0f}' for v in l1)} ms; MRAC {', '.join(f'{v * 1e3:.0f}' for v in mr)} "
-                         f"ms at Γ = {', '.join(f'{g:g}' for g in m['l1']['Gamma'])}", verdict(ok)))
+                         f"L1 {_margins(m['l1'])} ms; MRAC {_margins(m['mrac'])} ms at Γ = "
+                         f"{', '.join(f'{g:g}' for g in m['l1']['Gamma'])} (largest stable probe; ≥: no unstable "
+                         f"probe up to {m['l1'].get('tau_max', 0.4) * 1e3:.0f} ms)", verdict(ok)))
     else:
         out.append(Claim("L1-2", "time-delay margin at large Γ: L1 bounded away from 0, MRAC → 0",
                          "L1 ≥ 20 ms and ≥ 3× MRAC at Γ = 1e4", "full mode only", "FULL ONLY"))
@@ -85,13 +96,27 @@ def claims_from(res: dict, quick: bool) -> List[Claim]:
         best = []
         for name, dm in cmp_["methods"].items():
             z = dm["zero_delay"][-1] or {}
-            best.append(f"{name}: TDM {dm['lo'][-1] * 1e3:.0f} ms, HF {z.get('hf_u_40', float('nan')):.2f}")
+            if z.get("diverged", True):
+                best.append(f"{name}: diverged")
+            else:
+                best.append(f"{name}: TDM {_margins(dm, [-1])} ms, HF {z['hf_u_40']:.2f}")
         out.append(Claim("CMP", "seven methods × Γ ∈ 1…1e4 on wing rock (table in REPORT.md)", "—",
                          "at Γ = 1e4: " + "; ".join(best), "INFO"))
     else:
         out.append(Claim("CMP", "seven methods × Γ ∈ 1…1e4 on wing rock (table in REPORT.md)", "—",
                          "full mode only", "FULL ONLY"))
     return out
+
+
+def reevaluate(path: str) -> List[Claim]:
+    """Claims of a saved results file (``results/adaptive_classics_{quick,full}.json``), written back into it."""
+    with open(path, encoding="utf-8") as fh:
+        doc = json.load(fh)
+    claims = claims_from(doc, quick=path.endswith("_quick.json"))
+    doc["claims"] = [c.__dict__ for c in claims]
+    with open(path, "w", encoding="utf-8") as fh:
+        json.dump(doc, fh, indent=1, default=_json_default)
+    return claims
 
 
 def run(quick: bool = True, out_dir: Optional[str] = None, progress: bool = False) -> List[Claim]:

@@ -2,9 +2,9 @@
 # Johnson 2010.  The reference is a doublet (+1 on [0, 2) s, -1 on [2, 4) s, then 0): after it
 # only the decaying transient excites the features, so the reference is not persistently exciting.
 # Two members of one batch: concurrent-learning weight 0 (the gradient law alone) and 1.
-# Step size: the CL term is linear in W with rate Gamma * weight * lambda_max(Z^T Z) (about 150-250 /s
-# for this stack), so RK4 at dt = 5 ms is inside its stability limit (rate * dt < 2.78); Gamma * weight = 30
-# at 10 ms diverged.  Convergence rate Gamma * weight * sigma_min(Z)^2 (about 0.15 /s): 60 s.
+# Step size: the CL term is linear in W with rate Gamma * weight * lambda_max(Z^T Z); RK4 needs
+# rate * dt < 2.78.  Gamma * weight = 5 at dt = 5 ms runs; Gamma * weight = 30 at 10 ms diverged.
+# Convergence rate Gamma * weight * sigma_min(Z)^2 (sigma_min = 0.136 measured: about 0.09 /s): 60 s.
 name: adaptive_classics_cl1
 plant:
   type: wing_rock

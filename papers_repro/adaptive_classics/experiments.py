@@ -131,7 +131,7 @@ def delay_margins(cfg: dict, Gammas, tau_max: float = 0.4, rounds: int = 2, firs
 
     dm = delay_margin_bisection(run, len(G), Divergence(bound), tau_max=tau_max, dt=dt, rounds=rounds,
                                 first_probes=first_probes, probes=probes, progress=progress)
-    out = {"Gamma": G.tolist(), "lo": dm.lo[:, 0].tolist(), "hi": [float(v) for v in dm.hi[:, 0]],
+    out = {"Gamma": G.tolist(), "tau_max": tau_max, "lo": dm.lo[:, 0].tolist(), "hi": [float(v) for v in dm.hi[:, 0]],
            "runs": dm.runs, "members": dm.members, "wall_s": dm.wall_time, "criterion": f"|x| > {bound:g} or non-finite"}
     if keep_zero_delay:
         out["zero_delay"] = [zero.get(i) for i in range(len(G))]
