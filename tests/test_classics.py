@@ -8,10 +8,9 @@ from hypothesis import given, settings, strategies as st
 
 from neuroadapt.approximators import StateFeatures
 from neuroadapt.config import build
-from neuroadapt.controllers import (ConcurrentLearningMRAC, IndirectMRAC, L1Adaptive, MRACGains,
-                                    filter_realization)
+from neuroadapt.controllers import IndirectMRAC, MRACGains, filter_realization
 from neuroadapt.errors import ConfigError
-from neuroadapt.laws import AdaptiveLaw, ConcurrentLearning, Gradient, NormBallProjection
+from neuroadapt.laws import AdaptiveLaw, ConcurrentLearning, Gradient
 from neuroadapt.laws.concurrent_learning import select_slot
 from neuroadapt.plants.base import Plant
 from neuroadapt.reference.commands import SumOfSines

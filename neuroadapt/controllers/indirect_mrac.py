@@ -26,7 +26,7 @@ from typing import Optional
 
 import torch
 
-from .._validate import as_tensor, check_hurwitz, nonneg, positive
+from .._validate import as_tensor, check_hurwitz, positive
 from ..approximators.base import Approximator
 from ..errors import BuildError, ConfigError
 from ..laws.base import AdaptiveLaw

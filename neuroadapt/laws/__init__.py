@@ -6,4 +6,5 @@ from .terms import EModification, Gradient, OptimalControlModification, OutputWe
 from .two_layer import TwoLayerLaw
 
 __all__ = ["AdaptiveLaw", "LawTerm", "Projection", "DeadZone", "Gradient", "SigmaModification", "EModification",
-           "OptimalControlModification", "OutputWeighting", "NormBallProjection", "BoxProjection", "TwoLayerLaw", "ConcurrentLearning"]
+           "OptimalControlModification", "OutputWeighting", "NormBallProjection", "BoxProjection", "TwoLayerLaw",
+           "ConcurrentLearning"]

@@ -126,7 +126,7 @@ def run(quick: bool = True, out_dir: Optional[str] = None, progress: bool = Fals
     if not quick:
         from .comparison import run_comparison
 
-        res["margins"] = ex.l1_margins(quick, progress)
+        res["margins"] = ex.l1_margins(progress)
         res["comparison"] = run_comparison(progress=progress)
     claims = claims_from(res, quick)
     if out_dir:
@@ -135,7 +135,7 @@ def run(quick: bool = True, out_dir: Optional[str] = None, progress: bool = Fals
         write_figures(res, os.path.join(out_dir, "figures"))
         rd = os.path.join(out_dir, "results")
         os.makedirs(rd, exist_ok=True)
-        doc = {k: (ex.history_arrays(v) if isinstance(v, dict) else v) for k, v in res.items()}
+        doc = {k: (ex.without_series(v) if isinstance(v, dict) else v) for k, v in res.items()}
         doc["claims"] = [c.__dict__ for c in claims]
         with open(os.path.join(rd, f"adaptive_classics_{'quick' if quick else 'full'}.json"), "w",
                   encoding="utf-8") as fh:

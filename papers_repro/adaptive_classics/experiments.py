@@ -8,7 +8,7 @@ from __future__ import annotations
 
 import copy
 import os
-from typing import Dict, List, Optional
+from typing import Dict, Optional
 
 import numpy as np
 import torch
@@ -153,7 +153,7 @@ def _zero_delay_metrics(loop, res, idx, delays, W_star=None) -> Dict[int, dict]:
     return out
 
 
-def l1_margins(quick: bool, progress: bool = False) -> dict:
+def l1_margins(progress: bool = False) -> dict:
     """Delay margins of L1 and MRAC over the Γ of ``l1_sweep.yaml`` (8-s runs at 1 ms)."""
     cfg = config("l1_sweep", T=8.0)
     cm = copy.deepcopy(cfg)
@@ -163,10 +163,6 @@ def l1_margins(quick: bool, progress: bool = False) -> dict:
     return {"l1": delay_margins(cfg, G, progress=progress), "mrac": delay_margins(cm, G, progress=progress)}
 
 
-def history_arrays(d: dict) -> dict:
-    """Drop the time series (kept for figures) from an experiment's result."""
+def without_series(d: dict) -> dict:
+    """An experiment's result without its time series (those are drawn in the figures)."""
     return {k: v for k, v in d.items() if k not in ("t", "err", "sigma_min", "rel_error")}
-
-
-def as_list(x) -> List[float]:
-    return [float(v) for v in np.atleast_1d(x)]
