@@ -1,0 +1,179 @@
+"""Where tasks run: a process pool on this machine (``local``) or a Dask cluster (``dask``).
+
+Both run :func:`job` — one task's config through :func:`neuroadapt.study.tasks.run_task` in a worker
+that first sets its own torch thread count — and report each task as it finishes:
+``(name, status, value)`` with status ``"ok"`` (value: the task's record), ``"error"`` (value: the
+error's text; the task counts one attempt) or ``"lost"`` (the local pool broke while the task was
+queued but not yet running: it is resubmitted without counting an attempt).
+
+``local``
+    :class:`concurrent.futures.ProcessPoolExecutor` with the ``spawn`` start method (a fresh
+    interpreter per worker: no forked torch thread pools).  A worker that dies (a crash, the OOM
+    killer, SIGKILL) breaks the pool; the tasks that were running in it are reported as errors and a
+    new pool takes the rest.
+``dask``
+    ``dask.distributed``: a :class:`~distributed.LocalCluster` of ``workers`` single-threaded worker
+    processes when no ``address`` is given, else a :class:`~distributed.Client` of the scheduler at
+    ``address`` (an existing cluster, e.g. one started by ``dask-jobqueue`` on a Slurm allocation).
+    Dask reschedules a task whose worker died; a task that keeps killing workers ends as
+    ``KilledWorker``, an error here.
+"""
+from __future__ import annotations
+
+import multiprocessing
+import os
+from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
+from concurrent.futures.process import BrokenProcessPool
+from typing import Iterable, Iterator, Optional, Tuple
+
+from ..errors import ConfigError, NeuroadaptError
+
+#: A job: (task name, task config, trajectory samples to keep).
+Job = Tuple[str, dict, int]
+
+BACKENDS = ("local", "dask")
+
+
+def job(config: dict, points: int, threads: Optional[int]) -> Tuple[bool, object]:
+    """Run one task in a worker: ``(True, record)`` or ``(False, error text)``."""
+    import torch
+
+    from .tasks import run_task, task_outcome
+
+    if threads:
+        torch.set_num_threads(int(threads))
+    return task_outcome(run_task, config, points)
+
+
+def default_workers() -> int:
+    """Cores this process may use (``os.sched_getaffinity``), at least 1."""
+    try:
+        return max(1, len(os.sched_getaffinity(0)))
+    except AttributeError:  # pragma: no cover - not Linux
+        return max(1, os.cpu_count() or 1)
+
+
+class LocalExecutor:
+    """A ``spawn`` process pool of ``workers`` processes, each with ``threads`` torch threads."""
+
+    name = "local"
+
+    def __init__(self, workers: Optional[int] = None, threads: Optional[int] = 1):
+        self.workers = int(workers or default_workers())
+        self.threads = threads
+        self._pool: Optional[ProcessPoolExecutor] = None
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc):
+        self.close()
+
+    def close(self) -> None:
+        if self._pool is not None:
+            self._pool.shutdown(wait=True, cancel_futures=True)
+            self._pool = None
+
+    def describe(self) -> dict:
+        return {"backend": self.name, "workers": self.workers, "threads_per_worker": self.threads}
+
+    def _get_pool(self) -> ProcessPoolExecutor:
+        if self._pool is None:
+            self._pool = ProcessPoolExecutor(self.workers, mp_context=multiprocessing.get_context("spawn"))
+        return self._pool
+
+    def run(self, jobs: Iterable[Job]) -> Iterator[Tuple[str, str, object]]:
+        pool = self._get_pool()
+        futures = {pool.submit(job, cfg, points, self.threads): name for name, cfg, points in jobs}
+        pending = set(futures)
+        seen_running = set()
+        broken = []
+        while pending:
+            seen_running |= {f for f in pending if f.running()}
+            done, pending = wait(pending, timeout=0.2, return_when=FIRST_COMPLETED)
+            for f in done:
+                try:
+                    ok, value = f.result()
+                except BrokenProcessPool:
+                    broken.append(f)
+                    continue
+                yield futures[f], "ok" if ok else "error", value
+        if broken:
+            self._pool.shutdown(wait=True)
+            self._pool = None
+            charged = [f for f in broken if f in seen_running] or broken
+            for f in broken:
+                if f in charged:
+                    yield futures[f], "error", "worker process died while running the task (pool broken)"
+                else:
+                    yield futures[f], "lost", None
+
+
+class DaskExecutor:
+    """Tasks on a Dask cluster: a new ``LocalCluster(n_workers=workers, threads_per_worker=1)`` or the
+    scheduler at ``address``."""
+
+    name = "dask"
+
+    def __init__(self, workers: Optional[int] = None, address: Optional[str] = None, threads: Optional[int] = 1):
+        try:
+            from distributed import Client, LocalCluster
+        except ImportError:
+            raise NeuroadaptError("--backend dask needs dask.distributed: pip install 'neuroadapt[dask]'") from None
+        self.address = address
+        self.threads = threads
+        self.cluster = None
+        if address:
+            try:
+                self.client = Client(address, timeout="30s")
+            except (OSError, TimeoutError) as exc:
+                raise ConfigError("--address", f"no Dask scheduler reachable at {address!r}: {exc}") from None
+        else:
+            self.cluster = LocalCluster(n_workers=int(workers or default_workers()), threads_per_worker=1,
+                                        processes=True, dashboard_address=None)
+            self.client = Client(self.cluster)
+        self.workers = len(self.client.scheduler_info().get("workers", {}))
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc):
+        self.close()
+
+    def close(self) -> None:
+        self.client.close()
+        if self.cluster is not None:
+            self.cluster.close()
+
+    def describe(self) -> dict:
+        return {"backend": self.name, "workers": self.workers, "address": self.address or self.client.scheduler.address,
+                "threads_per_worker": self.threads}
+
+    def run(self, jobs: Iterable[Job]) -> Iterator[Tuple[str, str, object]]:
+        from distributed import as_completed
+
+        futures = {}
+        for name, cfg, points in jobs:
+            futures[self.client.submit(job, cfg, points, self.threads, pure=False, key=f"neuroadapt-{name}-"
+                                       f"{os.urandom(4).hex()}")] = name
+        for f in as_completed(list(futures)):
+            try:
+                ok, value = f.result()
+            except Exception as exc:  # noqa: BLE001 - KilledWorker, a lost connection: recorded, study goes on
+                ok, value = False, f"{type(exc).__name__}: {exc}"
+            yield futures[f], "ok" if ok else "error", value
+            f.release()
+
+
+def make_executor(backend: str, workers: Optional[int] = None, address: Optional[str] = None,
+                  threads: Optional[int] = 1):
+    """The executor of ``backend`` (``"local"`` or ``"dask"``)."""
+    if backend not in BACKENDS:
+        raise ConfigError("--backend", f"must be one of {', '.join(BACKENDS)}, got {backend!r}")
+    if workers is not None and (isinstance(workers, bool) or not isinstance(workers, int) or workers < 1):
+        raise ConfigError("--workers", f"must be an integer >= 1, got {workers!r}")
+    if address and backend != "dask":
+        raise ConfigError("--address", f"is for --backend dask (got --backend {backend})")
+    if backend == "local":
+        return LocalExecutor(workers, threads)
+    return DaskExecutor(workers, address, threads)
