@@ -274,6 +274,10 @@ def build_parser() -> argparse.ArgumentParser:
     rp.add_argument("--progress", action=argparse.BooleanOptionalAction, default=None, help="progress bars")
     rp.set_defaults(func=cmd_reproduce)
 
+    from .study.cli import add_plot_parser, add_sweep_parser
+
+    add_sweep_parser(sub)
+    add_plot_parser(sub)
     sub.add_parser("bench", help="benchmarks (arguments go to neuroadapt.bench; see 'neuroadapt bench --help')",
                    add_help=False)
     return p

@@ -63,7 +63,7 @@ def test_title_names_plant_controller_network_law_and_run_settings():
             assert s in title, (name, s, title)
 
 
-def test_batch_overlays_members_with_labels_and_caps_the_count(sweep):
+def test_batch_overlays_members_with_labels_and_bands_a_large_batch(sweep):
     cfg, res, m = sweep
     labels = member_labels(cfg)
     assert labels == ["Γ=5", "Γ=20", "Γ=80"]
@@ -76,9 +76,11 @@ def test_batch_overlays_members_with_labels_and_caps_the_count(sweep):
         assert any(t.startswith(lb + ",") and f"{m['rms_error'][b]:.4g}"[:5] in t for t in member_legend), lb
     w = _ydata(fig.axes[4])
     assert len(w) == 3 and all(np.allclose(w[b], res.trajectory["ctrl.Theta.norm"][:, b]) for b in range(3))
-    capped = plot_run(res.trajectory, title="t", labels=labels, max_members=2)
-    assert len(_ydata(capped.axes[4])) == 2
-    assert "members 0–1 of 3 shown" in capped._suptitle.get_text()
+    banded = plot_run(res.trajectory, title="t", labels=labels, metrics=m, max_members=2)
+    e_norm = np.linalg.norm(res.trajectory["e"], axis=2)
+    assert len(banded.axes) == 2 and "3 members" in banded._suptitle.get_text()
+    assert np.allclose(_ydata(banded.axes[0])[0], np.median(e_norm, axis=1))
+    assert np.allclose(_ydata(banded.axes[1])[0], np.median(res.trajectory["u"][:, :, 0], axis=1))
 
 
 def test_control_comparison_rows_share_the_y_axis(sweep):

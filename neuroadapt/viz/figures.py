@@ -2,8 +2,8 @@
 
 Figures are built on :class:`matplotlib.figure.Figure` with the Agg canvas, so nothing
 here touches pyplot's global state or needs a display.  A batch is one figure with the
-members overlaid (one colour each, up to ``max_members``), labelled with what differs
-between them and their headline metrics; the title says plant, controller, network,
+members overlaid (one colour each), labelled with what differs between them and their
+headline metrics (a batch of more than ``max_members`` is drawn as percentile bands instead); the title says plant, controller, network,
 law and run settings so that the PNG reads without the config beside it.
 """
 from __future__ import annotations
@@ -215,12 +215,17 @@ def plot_run(traj, title: str = "", labels: Optional[Sequence[str]] = None, metr
     metrics : dict, optional
         ``SimResult.metrics()``; RMS error, HF fraction and divergence go into the labels.
     max_members : int
-        At most this many members are drawn (the title says so when the batch is larger).
+        A batch of more members is drawn as the median and percentile bands of ``‖e‖`` and ``u``
+        (:func:`neuroadapt.viz.study.plot_bands`) instead of one line per member.
 
     Returns
     -------
     matplotlib.figure.Figure
     """
+    if traj.batch > max_members:
+        from .study import plot_bands
+
+        return plot_bands(traj, title=title, metrics=metrics)
     t = np.asarray(traj.t)
     x = _get(traj, "plant.x", "x")
     xm = _get(traj, "ref.x_m", "x_m")
@@ -230,7 +235,7 @@ def plot_run(traj, title: str = "", labels: Optional[Sequence[str]] = None, metr
     uad = _get(traj, "u_ad")
     W = _weights(traj)
     B = traj.batch
-    shown = list(range(min(B, max_members)))
+    shown = list(range(B))
     if labels is None:
         labels = [f"member {b}" for b in range(B)] if B > 1 else [""]
     n = 0 if x is None else min(x.shape[2], max_states)
@@ -313,11 +318,8 @@ def plot_run(traj, title: str = "", labels: Optional[Sequence[str]] = None, metr
     axes[-1].set_xlabel("time t (s)")
     for ax in axes:
         ax.grid(alpha=0.3)
-    ttl = title
-    if B > len(shown):
-        ttl = f"{ttl}\n(members 0–{len(shown) - 1} of {B} shown)"
-    if ttl:
-        fig.suptitle(ttl, fontsize=9, x=0.01, ha="left")
+    if title:
+        fig.suptitle(title, fontsize=9, x=0.01, ha="left")
     return fig
 
 
