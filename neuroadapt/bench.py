@@ -329,6 +329,10 @@ def build_parser() -> argparse.ArgumentParser:
                         "with it set; on a machine shared with other jobs, spinning OpenMP threads cost the compiled "
                         "B = 1024 kernel an order of magnitude). inherit: leave the environment as it is; "
                         "the default with --quick")
+    p.add_argument("--study", action="store_true",
+                   help="only the study benchmark (neuroadapt.study.bench): a 16-point Gamma x sigma grid x 64 "
+                        "members, T = 2 s, on 1 and 2 local workers and a 2-worker Dask LocalCluster, against a "
+                        "shell loop of 16 `neuroadapt run` processes; JSON section \"study\"")
     p.add_argument("--budget", type=float, default=270.0,
                    help="seconds the whole bench may take; scaling shapes that would overrun it are skipped")
     return p
@@ -343,9 +347,28 @@ def scaling_T(B: int, m: int, T: float = 2.0) -> float:
     return round(max(0.2, min(T, T * 1024 * 50 / (B * m))), 1)
 
 
+def _study_main(args) -> int:
+    """``--study``: the study benchmark alone (``--T``, ``--quick``: 0.05 s and 8 members)."""
+    from .runner import jsonable
+    from .study.bench import study_bench
+
+    log = sys.stderr if args.json else sys.stdout
+    T = args.T if args.T is not None else (0.05 if args.quick else 2.0)
+    doc = study_bench(T=T, mc=8 if args.quick else 64, log=lambda m: print(m, file=log, flush=True))
+    for k in ("local_1_s", "local_2_s", "dask_2_s", "shell_loop_s", "local_2_vs_shell_loop", "max_abs_diff_rms",
+              "load_avg_1min_before", "load_avg_1min_after"):
+        v = doc.get(k)
+        print(f"  {k:<24} {'-' if v is None else format(v, '.4g')}", file=log, flush=True)
+    if args.json:
+        print(json.dumps(jsonable({"study": doc}), allow_nan=False), flush=True)
+    return 0
+
+
 def main(argv: Optional[List[str]] = None) -> int:
     argv = list(sys.argv[1:] if argv is None else argv)
     args = build_parser().parse_args(argv)
+    if args.study:
+        return _study_main(args)
     wait = args.omp_wait or ("inherit" if args.quick else "passive")
     if wait != "inherit" and os.environ.get("OMP_WAIT_POLICY", "").lower() != wait:
         # libgomp reads OMP_WAIT_POLICY once, when it is loaded: set it for a fresh interpreter

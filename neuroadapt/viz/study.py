@@ -88,6 +88,7 @@ def plot_metric_vs_key(ds, metric: str, x: str, hue: Optional[str] = None, ax=No
         lab = None if h is None else f"{hue.rsplit('.', 1)[-1]} = {h}"
         if metric == "diverged":
             ax.plot(xs, np.nanmean(v, axis=1), "o-", color=col, lw=1.4, ms=4, label=lab)
+            ax.set_ylim(-0.03, 1.03)
             continue
         with np.errstate(all="ignore"):
             lo, med, hi = (np.nanpercentile(v, q, axis=1) for q in (band[0], 50.0, band[1]))
