@@ -20,6 +20,7 @@ queued but not yet running: it is resubmitted without counting an attempt).
 """
 from __future__ import annotations
 
+import logging
 import multiprocessing
 import os
 from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
@@ -130,7 +131,7 @@ class DaskExecutor:
                 raise ConfigError("--address", f"no Dask scheduler reachable at {address!r}: {exc}") from None
         else:
             self.cluster = LocalCluster(n_workers=int(workers or default_workers()), threads_per_worker=1,
-                                        processes=True, dashboard_address=None)
+                                        processes=True, dashboard_address=None, silence_logs=logging.ERROR)
             self.client = Client(self.cluster)
         self.workers = len(self.client.scheduler_info().get("workers", {}))
 
@@ -146,8 +147,8 @@ class DaskExecutor:
             self.cluster.close()
 
     def describe(self) -> dict:
-        return {"backend": self.name, "workers": self.workers, "address": self.address or self.client.scheduler.address,
-                "threads_per_worker": self.threads}
+        return {"backend": self.name, "workers": self.workers,
+                "address": self.address or self.client.scheduler.address, "threads_per_worker": self.threads}
 
     def run(self, jobs: Iterable[Job]) -> Iterator[Tuple[str, str, object]]:
         from distributed import as_completed

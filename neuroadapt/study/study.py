@@ -126,7 +126,7 @@ class Study:
         return {"spec": self.spec.to_dict(), "config": self.raw, "record_points": self.record_points}
 
     def _prepare_work_dir(self) -> None:
-        from ..runner import _pid_alive, check_out_dir, jsonable
+        from ..runner import _pid_alive, jsonable
 
         w = self.work_dir
         ident = json.loads(json.dumps(jsonable(self._identity())))
@@ -145,7 +145,8 @@ class Study:
             if (w / "study.json").exists() and _read_json(w / "study.json") != ident:
                 raise ConfigError("--resume", f"the interrupted study in {w} has another config or spec; "
                                               f"remove it or use another --out")
-        check_out_dir(self.out, overwrite=False)
+        if self.out.exists():
+            raise ConfigError("--out", f"{self.out} already exists; choose another directory")
         w.mkdir(parents=True, exist_ok=True)
         lock.write_text(str(os.getpid()))
         _write_json(w / "study.json", ident)
@@ -174,7 +175,8 @@ class Study:
     # ------------------------------------------------------------------ running
     def run(self) -> StudyOutput:
         """Run every unfinished task, then write the study directory; returns its contents."""
-        if self.resume and (self.out / "manifest.json").exists() and not self.work_dir.exists():
+        if self.resume and (self.out / "manifest.json").exists():
+            shutil.rmtree(self.work_dir, ignore_errors=True)  # left only if killed between the rename and here
             self.log(f"{self.out} is a finished study; nothing to run")
             return load_output(self.out)
         tic = time.perf_counter()
