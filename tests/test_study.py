@@ -121,7 +121,8 @@ def test_one_worker_and_two_workers_give_the_same_dataset(reference, tmp_path):
     one = study(tmp_path / "one", workers=1).run()
     assert_same(results(one.dataset), results(reference.dataset))
     files = sorted(os.listdir(reference.out_dir))
-    assert files == ["config.yaml", "manifest.json", "study.json", "study.nc"] + [f"task-000{i}.npz" for i in range(4)]
+    assert files == [".neuroadapt-run", "config.yaml", "manifest.json", "study.json", "study.nc"] + [
+        f"task-000{i}.npz" for i in range(4)]
     man = reference.manifest
     assert man["n_ok"] == 4 and {t["engine"] for t in man["tasks"]} == {"eager"}
     assert all(t["attempts"] == 1 and t["host"] and t["wall_s"] > 0 for t in man["tasks"])
@@ -202,6 +203,28 @@ def test_plot_command_draws_a_study_and_a_run_directory(reference, tmp_path, cap
     assert os.path.getsize(tmp_path / "run" / "run.png") > 0
     assert main(["plot", str(tmp_path)]) == 2
     assert "neither a run directory" in capsys.readouterr().err
+
+
+def test_study_figures_draw_the_median_and_band_of_the_members():
+    import xarray as xr
+
+    from neuroadapt.viz.study import plot_heatmap, plot_metric_vs_key
+
+    rng = np.random.default_rng(0)
+    rms = rng.lognormal(size=(3, 2, 50))
+    ds = xr.Dataset({"rms_error": (("law.Gamma", "law.terms[1]", "member"), rms),
+                     "hf_fraction_u": (("law.Gamma", "law.terms[1]", "member"), np.full((3, 2, 50), np.nan))},
+                    coords={"law.Gamma": [1.0, 10.0, 100.0], "law.terms[1]": ["a", "b"]})
+    fig = plot_metric_vs_key(ds, "rms_error", "law.Gamma", "law.terms[1]")
+    ax = fig.axes[0]
+    for j, line in enumerate(ax.lines):
+        np.testing.assert_allclose(line.get_ydata(), np.median(rms[:, j], axis=1))
+    band = ax.collections[0].get_paths()[0].vertices[:, 1]
+    assert np.isclose(band.min(), np.percentile(rms[:, 0], 5, axis=1).min())
+    assert np.isclose(band.max(), np.percentile(rms[:, 0], 95, axis=1).max())
+    heat = plot_heatmap(ds, "rms_error", "law.Gamma", "law.terms[1]")
+    np.testing.assert_allclose(heat.axes[0].images[0].get_array(), np.median(rms, axis=2).T)
+    plot_metric_vs_key(ds, "hf_fraction_u", "law.Gamma")  # a metric never measured: drawn as a note
 
 
 # ---------------------------------------------------------------------------- bad specs

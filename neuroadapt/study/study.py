@@ -5,7 +5,7 @@ runs, finished tasks land in the hidden work directory ``.DIR.study`` beside it 
 the decimated trajectory, then ``task-NNNN.json``, its metrics and info, each written to a temporary
 name and renamed); a task counts as finished once its ``.json`` says ``"status": "ok"``.  When every
 task has finished or failed twice, the dataset, manifest, configs and figures are written into
-``DIR`` through :func:`neuroadapt.runner.atomic_dir` and the work directory is removed.  A study that
+``DIR`` through :class:`neuroadapt.outdir.OutputDir` and the work directory is removed.  A study that
 is killed leaves the work directory; ``resume=True`` (``--resume``) runs only the tasks not yet
 finished there, so nothing finished is lost.
 """
@@ -126,7 +126,8 @@ class Study:
         return {"spec": self.spec.to_dict(), "config": self.raw, "record_points": self.record_points}
 
     def _prepare_work_dir(self) -> None:
-        from ..runner import _pid_alive, jsonable
+        from ..outdir import _pid_alive, check_out_dir
+        from ..runner import jsonable
 
         w = self.work_dir
         ident = json.loads(json.dumps(jsonable(self._identity())))
@@ -147,6 +148,7 @@ class Study:
                                               f"remove it or use another --out")
         if self.out.exists():
             raise ConfigError("--out", f"{self.out} already exists; choose another directory")
+        check_out_dir(self.out)  # the name and the parent's permissions
         w.mkdir(parents=True, exist_ok=True)
         lock.write_text(str(os.getpid()))
         _write_json(w / "study.json", ident)
@@ -224,7 +226,7 @@ class Study:
 
     def _finish(self, tasks, entries, executor: dict, wall: float) -> StudyOutput:
         from ..config import dump, resolve
-        from ..runner import atomic_dir
+        from ..outdir import OutputDir
 
         records = {n: e for n, e in entries.items() if e["status"] == "ok"}
         ds = _ds.assemble(self.spec, tasks, records, attrs={"config": dump(resolve(self.raw)),
@@ -233,7 +235,7 @@ class Study:
                     "n_tasks": len(tasks), "n_ok": len(records), "n_failed": len(tasks) - len(records),
                     "tasks": [{k: v for k, v in entries[t.name].items() if k != "metrics"} for t in tasks]}
         files = {}
-        with atomic_dir(self.out) as tmp:
+        with OutputDir(self.out, command="sweep") as tmp:
             files["dataset"] = _ds.write(ds, tmp / _ds.FILENAME)
             _write_json(tmp / "manifest.json", manifest)
             _write_json(tmp / "study.json", self.spec.to_dict())

@@ -81,6 +81,10 @@ def plot_metric_vs_key(ds, metric: str, x: str, hue: Optional[str] = None, ax=No
     s = _samples(ds[metric], keep)
     if not hue:
         s = s[:, None, :]
+    if not np.isfinite(s).any():  # not measured (e.g. an HF fraction of a record too short to resolve it)
+        ax.text(0.5, 0.5, f"{metric}: no finite value", ha="center", va="center", transform=ax.transAxes)
+        ax.set_title(TITLES.get(metric, metric), fontsize=9, loc="left")
+        return fig
     xs, ticks, logx = _x_positions(ds, x)
     hues = [None] if not hue else [str(v) for v in ds[hue].values]
     for j, (h, col) in enumerate(zip(hues, _colors(len(hues)))):
