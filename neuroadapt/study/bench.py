@@ -84,8 +84,9 @@ def study_bench(T: float = 2.0, mc: int = 64, log: Callable[[str], None] = print
             paths.append(p)
         tic = time.perf_counter()
         for t, p in zip(tasks, paths):
-            subprocess.run([sys.executable, "-m", "neuroadapt.cli", "run", p, "--out", os.path.join(root, "runs", t.name),
-                            "--no-figures"], check=True, stdout=subprocess.DEVNULL)
+            run_dir = os.path.join(root, "runs", t.name)
+            subprocess.run([sys.executable, "-m", "neuroadapt.cli", "run", p, "--out", run_dir, "--no-figures"],
+                           check=True, stdout=subprocess.DEVNULL)
         out["shell_loop_s"] = time.perf_counter() - tic
         log(f"    {out['shell_loop_s']:.1f} s")
         shell = []

@@ -32,7 +32,8 @@ def require_xarray():
     try:
         import xarray
     except ImportError:
-        raise NeuroadaptError("the study dataset (study.nc) needs xarray: pip install 'neuroadapt[study]'") from None
+        raise NeuroadaptError("the study dataset (study.nc) needs xarray: pip install 'neuroadapt[data]' "
+                              "(or xarray)") from None
     return xarray
 
 

@@ -22,8 +22,9 @@ from .figures import GREEK, _colors, _get, save
 
 #: Percentiles of the bands.
 BAND = (5.0, 95.0)
-TITLES = {"rms_error": "RMS tracking error ‖e‖", "hf_fraction_u": "HF fraction of u", "diverged": "fraction diverged",
-          "max_error": "max ‖e‖", "tv_u": "TV(u) per second", "control_rms": "RMS control"}
+TITLES = {"rms_error": "RMS tracking error ‖e‖", "hf_fraction_u": "HF fraction of u",
+          "diverged": "fraction diverged", "max_error": "max ‖e‖", "tv_u": "TV(u) per second",
+          "control_rms": "RMS control"}
 
 
 def _key_label(key: str) -> str:
@@ -157,7 +158,8 @@ def plot_bands(traj, title: str = "", metrics=None) -> Figure:
     u = _get(traj, "u")
     series = []
     if e is not None:
-        series.append(("tracking error ‖e‖ = ‖x − x_m‖", np.linalg.norm(e.reshape(len(t), e.shape[1], -1), axis=2)))
+        e_norm = np.linalg.norm(e.reshape(len(t), e.shape[1], -1), axis=2)
+        series.append(("tracking error ‖e‖ = ‖x − x_m‖", e_norm))
     if u is not None:
         u = u.reshape(len(t), u.shape[1], -1)
         series += [(f"control u{k + 1}" if u.shape[2] > 1 else "control u", u[:, :, k]) for k in range(u.shape[2])]
@@ -211,7 +213,7 @@ def figures_for_study(ds, out_dir, trajectories: Sequence = ()) -> Dict[str, str
         if hue is not None:
             out["heatmap"] = save(plot_heatmap(ds, "rms_error", x, hue), os.path.join(out_dir, "heatmap.png"))
     if trajectories:
-        tr = Trajectory.load(str(trajectories[0]))
-        out["bands"] = save(plot_bands(tr, title=f"{ds.attrs.get('name', '')} {os.path.basename(str(trajectories[0]))}"),
-                            os.path.join(out_dir, "bands.png"))
+        first = str(trajectories[0])
+        title = f"{ds.attrs.get('name', '')} {os.path.basename(first)}"
+        out["bands"] = save(plot_bands(Trajectory.load(first), title=title), os.path.join(out_dir, "bands.png"))
     return out
