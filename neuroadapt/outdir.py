@@ -239,8 +239,13 @@ class OutputDir:
             return
         old = out.parent / f".{out.name}.old-{_host()}-{os.getpid()}-{next(_counter)}"
         os.replace(out, old)
-        self._between_renames()
-        os.replace(tmp, out)
+        try:
+            self._between_renames()
+            os.replace(tmp, out)
+        except BaseException:  # an error (not a crash) between the renames: the old result goes back
+            if not out.exists():
+                os.replace(old, out)
+            raise
         shutil.rmtree(old, ignore_errors=True)
 
     def _between_renames(self) -> None:

@@ -197,32 +197,51 @@ def test_glob_characters_in_out_are_taken_literally(tmp_path):
     assert (tmp_path / "[ab]" / "metrics.json").exists() and neighbour.exists()
 
 
-def test_a_crash_between_the_two_renames_of_overwrite_loses_nothing(tmp_path, monkeypatch):
+KILL_BETWEEN_RENAMES = """
+import os, signal, sys
+from neuroadapt import outdir, runner
+outdir._exchange = lambda a, b: False                      # a filesystem without an atomic exchange
+outdir.OutputDir._between_renames = lambda self: os.kill(os.getpid(), signal.SIGKILL)
+runner.run_to_dir(sys.argv[1], sys.argv[2], overwrite=True, figures=False, progress=False)
+"""
+
+
+def test_a_crash_between_the_two_renames_of_overwrite_loses_nothing(tmp_path):
     """Without an atomic exchange, --overwrite renames twice; a crash between them leaves the complete new
-    result, which the next run promotes (and the old one, which it then removes)."""
+    result, which the next run into the same directory promotes (and the old one, which it removes)."""
     cfg_path = _short_config(tmp_path, T=0.1)
     out = tmp_path / "out"
     runner.run_to_dir(cfg_path, out, figures=False, progress=False)
-    first = json.loads((out / "metrics.json").read_text())
-    monkeypatch.setattr(outdir, "_exchange", lambda a, b: False)
-
-    class Crash(BaseException):
-        pass
-
-    def crash(self):
-        raise Crash()
-
-    monkeypatch.setattr(outdir.OutputDir, "_between_renames", crash)
-    monkeypatch.setattr(outdir, "_pid_alive", lambda pid: False)  # as if this process had died there
     raw = read(cfg_path)
     raw["sim"]["T"] = 0.2
-    with pytest.raises(Crash):
-        runner.run_to_dir(raw, out, overwrite=True, figures=False, progress=False)
-    assert not out.exists()  # the crash window: neither name is DIR...
+    longer = tmp_path / "longer.yaml"
+    dump(raw, longer)
+    p = subprocess.run([sys.executable, "-c", KILL_BETWEEN_RENAMES, str(longer), str(out)], env=_env(),
+                       capture_output=True, timeout=300)
+    assert p.returncode == -signal.SIGKILL, p.stderr
+    assert not out.exists()  # the crash window: neither result is at DIR...
+    left = sorted(os.listdir(tmp_path))
+    assert any(n.startswith(".out.old-") for n in left) and any(n.startswith(".out.partial-") for n in left)
     outdir.recover(out)  # ...what the next run into DIR does first
-    monkeypatch.undo()
-    second = json.loads((out / "metrics.json").read_text())
-    assert second["info"]["n_steps"] == 200 and first["info"]["n_steps"] == 100
+    assert json.loads((out / "metrics.json").read_text())["info"]["n_steps"] == 200
+    assert sorted(os.listdir(tmp_path)) == ["longer.yaml", "out", "short.yaml"]
+
+
+def test_an_error_between_the_two_renames_puts_the_old_result_back(tmp_path, monkeypatch):
+    cfg_path = _short_config(tmp_path, T=0.1)
+    out = tmp_path / "out"
+    runner.run_to_dir(cfg_path, out, figures=False, progress=False)
+    before = (out / "metrics.json").read_bytes()
+    monkeypatch.setattr(outdir, "_exchange", lambda a, b: False)
+
+    def fail(self):
+        raise OSError(28, "No space left on device")
+
+    monkeypatch.setattr(outdir.OutputDir, "_between_renames", fail)
+    with pytest.raises(runner.OutputError, match="No space left") as info:
+        runner.run_to_dir(cfg_path, out, overwrite=True, figures=False, progress=False)
+    shutil.rmtree(str(info.value).rsplit("saved in ", 1)[1], ignore_errors=True)
+    assert (out / "metrics.json").read_bytes() == before
     assert sorted(os.listdir(tmp_path)) == ["out", "short.yaml"]
 
 
