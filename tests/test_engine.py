@@ -243,7 +243,7 @@ def _program(loop, batch):
     class _Stop(Exception):
         pass
 
-    engine_mod = __import__("neuroadapt.sim.loop", fromlist=["compiled_runner"])
+    engine_mod = __import__("neuroadapt.sim.runners", fromlist=["compiled_runner"])
     engine_mod.compiled_runner = grab
     try:
         with warnings.catch_warnings():
