@@ -6,14 +6,14 @@ import numpy as np
 import pytest
 import torch
 
-from neuroadapt.controllers.nlp_adaptive import (NLPAdaptiveController, NLPTerm, StribeckNLPController,
-                                                 composite_error_gain, friction_tuning)
+from neuroadapt.controllers.nlp_adaptive import NLPAdaptiveController, NLPTerm, composite_error_gain
 from neuroadapt.errors import BuildError, ConfigError
 from neuroadapt.laws.minmax import lemma31
 from neuroadapt.plants.nlp_plants import NLPPlant, StribeckMassSigned
 from neuroadapt.reference.commands import Sine
 from neuroadapt.reference.model import ReferenceModel
 from neuroadapt.sim import ClosedLoop
+from papers_repro.annaswamy2001.blocks import StribeckNLPController, friction_tuning
 
 torch.set_num_threads(1)
 

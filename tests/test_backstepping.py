@@ -18,9 +18,10 @@ from neuroadapt.controllers.backstepping import (KAPPA, BacksteppingARC, Derivat
                                                  backstepping_ac, backstepping_drc, lyapunov_bound)
 from neuroadapt.errors import BuildError, ConfigError
 from neuroadapt.estimators import IdentityMap, SmoothBoxProjection
-from neuroadapt.plants.strict_feedback import SemiStrictFeedbackPlant, YaoTomizukaExample
+from neuroadapt.plants.strict_feedback import SemiStrictFeedbackPlant
 from neuroadapt.registry import lookup
 from neuroadapt.sim import ClosedLoop
+from papers_repro.yao1997.blocks import YaoTomizukaExample
 
 torch.set_default_dtype(torch.float64)
 

@@ -12,8 +12,8 @@ from neuroadapt.errors import BuildError, ConfigError
 from neuroadapt.plants.mimo_examples import MimoToy, NormalFormPlant, SisoNormalForm
 from neuroadapt.plants.two_link_robot import TwoLinkRobot
 from neuroadapt.reference.analytic import AnalyticSines
-from neuroadapt.repro import ordonez2001 as od
 from neuroadapt.sim.loop import ClosedLoop
+from papers_repro.ordonez2001 import claims as od
 
 D64 = torch.float64
 

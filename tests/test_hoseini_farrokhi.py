@@ -11,13 +11,13 @@ import torch
 
 from neuroadapt.controllers.nn_output_feedback import (NNOutputFeedback, frozen_gain_growth_rate,
                                                        linear_closed_loop, lqr_gain)
-from neuroadapt.controllers.tora_backstepping import TORABacksteppingStandIn
 from neuroadapt.errors import BuildError, ConfigError
 from neuroadapt.observers import TappedDelayLine
 from neuroadapt.plants import LinearPlant
 from neuroadapt.plants.flexible_link import FlexibleLink, design_model, mode_constants
 from neuroadapt.plants.tora import TORA, tora_design_model
 from neuroadapt.sim.loop import ClosedLoop
+from papers_repro.hoseini_farrokhi.blocks import TORABacksteppingStandIn
 
 KC = [35.47, 9.44, -36.89, -13.59]
 KO = [47.0, 782.5, -900.0, -3046.0]
@@ -318,7 +318,7 @@ def test_reproduce_quick_exit_zero_and_json_shape():
 
 
 def test_protocol_summary_counts_per_case():
-    from neuroadapt.repro.hoseini_farrokhi import protocol_summary
+    from papers_repro.hoseini_farrokhi.claims import protocol_summary
 
     # 4 cases: LQR + observer in the first half, neuro-adaptive in the second, same cases
     pr = dict(ok=np.array([1, 0, 0, 0, 1, 1, 0, 0], bool), final=np.array([.01, 1, 2, .5, .01, .02, 3, np.nan]),

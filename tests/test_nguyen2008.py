@@ -14,8 +14,7 @@ from neuroadapt.controllers.dynamic_inversion import AffineFeatures, DynamicInve
 from neuroadapt.errors import BuildError, ConfigError
 from neuroadapt.plants.aircraft import TransportRateModel
 from neuroadapt.repro import reproduce
-from neuroadapt.repro._nguyen import e1, e2, linear
-from neuroadapt.repro._nguyen.laws import MemberExactLaw
+from papers_repro.nguyen2008 import e1, e2, linear
 
 F64 = torch.float64
 
@@ -112,7 +111,7 @@ def test_member_exact_update_matches_a_stiff_solver_and_explicit_members_use_the
     G = torch.tensor([1e4, 1e6, 1e7, 1e4], dtype=F64)
     nu = torch.tensor([0.033, 0.1, 0.33, 0.0], dtype=F64)
     terms = [na.Gradient(), na.OptimalControlModification(nu)]
-    law = MemberExactLaw(G, terms, exact_mask=[True, True, True, False])
+    law = na.AdaptiveLaw(G, terms, exact=[True, True, True, False])
     law.bind({"P": P, "B": b, "A_c": A_c}, {"e"}, m, p)
     Th = torch.randn(Bn, m, p, generator=g, dtype=F64)
     Phi = 0.3 * torch.randn(Bn, m, generator=g, dtype=F64)
@@ -142,7 +141,7 @@ def test_member_exact_update_decides_the_diagonal_fast_path_once_and_both_paths_
     Bn, m, p = 3, 9, 3
     G = torch.tensor([1e4, 1e6, 1e7], dtype=F64)
     nu = torch.tensor([0.033, 0.1, 0.33], dtype=F64)
-    law = MemberExactLaw(G, [na.Gradient(), na.OptimalControlModification(nu)], exact_mask=[True, True, True])
+    law = na.AdaptiveLaw(G, [na.Gradient(), na.OptimalControlModification(nu)], exact=[True, True, True])
     law.bind({"P": P, "B": b, "A_c": A_c}, {"e"}, m, p)
     assert law._diag_N
     Th = torch.randn(Bn, m, p, generator=g, dtype=F64)
@@ -157,8 +156,8 @@ def test_member_exact_update_decides_the_diagonal_fast_path_once_and_both_paths_
     A2, Q2 = _hurwitz(n, g), _rand_spd(n, g)
     P2 = na.lyapunov_P(A2, Q2)
     B2 = torch.randn(n, 2, generator=g, dtype=F64)
-    law2 = MemberExactLaw(torch.tensor([1e5, 1e6], dtype=F64), [na.Gradient(), na.OptimalControlModification(0.2)],
-                          exact_mask=[True, True])
+    law2 = na.AdaptiveLaw(torch.tensor([1e5, 1e6], dtype=F64), [na.Gradient(), na.OptimalControlModification(0.2)],
+                          exact=[True, True])
     law2.bind({"P": P2, "B": B2, "A_c": A2}, {"e"}, 5, 2)
     assert not law2._diag_N
     Th2 = torch.randn(2, 5, 2, generator=g, dtype=F64)

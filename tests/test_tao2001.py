@@ -12,7 +12,8 @@ import yaml
 
 from neuroadapt.controllers.tao_backstepping import SmoothModification, TaoBackstepping, f_s
 from neuroadapt.repro import STATUSES, reproduce
-from neuroadapt.repro import tao2001
+from papers_repro.tao2001 import claims as tao2001
+from papers_repro.tao2001.blocks import TaoExampleBackstepping
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 SHEET_IDS = ["C1", "C2", "C3", "C4", "C5", "C6", "C7", "C8", "C9", "C10"]
@@ -113,9 +114,9 @@ def test_closed_form_partials_need_the_tao_example_plant():
     from neuroadapt.sim import ClosedLoop
     from neuroadapt.controllers.backstepping import SineWithDerivatives
     with pytest.raises(ConfigError):
-        TaoBackstepping(c=[2.0, 2.0, 2.0], Gamma_s=0.2, partials="symbolic")
+        TaoExampleBackstepping(c=[2.0, 2.0, 2.0], Gamma_s=0.2, partials="symbolic")
     plant = SemiStrictFeedbackPlant(3, 2, [0.5, -1.0], lambda t, x: torch.zeros(x.shape[0], 3, 2, dtype=x.dtype))
-    ctrl = TaoBackstepping(c=[2.0, 2.0, 2.0], Gamma_s=0.2, partials="closed_form")
+    ctrl = TaoExampleBackstepping(c=[2.0, 2.0, 2.0], Gamma_s=0.2, partials="closed_form")
     with pytest.raises(BuildError, match="TaoExample"):
         ClosedLoop(plant, ctrl, reference=SineWithDerivatives(1.0, 1.0, order=3))
 

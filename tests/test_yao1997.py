@@ -8,7 +8,7 @@ import pytest
 import yaml
 
 from neuroadapt.repro import STATUSES, reproduce
-from neuroadapt.repro import yao1997
+from papers_repro.yao1997 import claims as yao1997
 
 SHEET_IDS = ["N1", "N2", "N3", "N4", "N5", "N6", "N7", "S1", "S2", "S3", "S4", "S5",
              "L1", "L2", "L3", "L4", "L5", "L6", "T1", "T2", "T3"]

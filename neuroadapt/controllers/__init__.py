@@ -14,17 +14,15 @@ from .dynamic_inversion import AffineFeatures, DynamicInversionController, pi_er
 from .linear import LQRController, PID, lqr, lyapunov_P, model_matching_gains
 from .mrac import MRAC
 from .mrac_deadzone import MRACDeadZone
-from .nlp_adaptive import NLPAdaptiveController, NLPTerm, ReactorNLPController, StribeckNLPController
+from .nlp_adaptive import NLPAdaptiveController, NLPTerm
 from .nn_mrac import NNMRAC
 from .nn_output_feedback import NNOutputFeedback
 from .robot_baselines import ComputedTorque, JointPD
 from .tao_backstepping import SmoothModification, TaoBackstepping
-from .tora_backstepping import TORABacksteppingStandIn
 
 __all__ = ["Controller", "MRAC", "NNMRAC", "LQRController", "PID", "lqr", "lyapunov_P", "model_matching_gains",
            "BacksteppingARC", "backstepping_drc", "backstepping_ac", "DerivativeReference", "SineWithDerivatives",
            "DirectAdaptiveFuzzy", "spooner_passino", "FeedbackLinearization", "ProductFeatures", "check_p3",
            "DynamicInversionController", "AffineFeatures", "pi_error_system", "MRACDeadZone",
-           "NLPAdaptiveController", "NLPTerm", "StribeckNLPController", "ReactorNLPController",
-           "NNOutputFeedback", "JointPD", "ComputedTorque", "TaoBackstepping", "SmoothModification",
-           "TORABacksteppingStandIn"]
+           "NLPAdaptiveController", "NLPTerm",
+           "NNOutputFeedback", "JointPD", "ComputedTorque", "TaoBackstepping", "SmoothModification"]

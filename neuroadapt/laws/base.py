@@ -22,6 +22,9 @@ features ``Φ`` (``(B, m)``) and a *context* the controller provides::
   (λ well above the adaptive loop's oscillation frequency).  An undamped member — every
   damping matrix ``N`` zero, e.g. ν = 0 in a per-member ν sweep — is left to the explicit
   integrator, where the frozen-error update would be unstable at large Γ (a member-wise mask).
+  ``exact`` may also be one flag per batch member: a sweep that mixes standard MRAC (whose
+  sampled-data behaviour under RK4 is what is measured) with OCM at very large Γ integrates
+  only the flagged members exactly.
   (A splitting that integrates only the damping exactly and the gradient with RK4 was
   rejected: with the plant in the loop it moves the law's equilibrium by a factor
   ``λΔt e^{−λΔt}/(1 − e^{−λΔt})`` — 0.26 at λΔt = 2.25 — which biases the tracking.)
@@ -42,8 +45,9 @@ missing entry is a :class:`~neuroadapt.errors.BuildError` when the loop is built
 """
 from __future__ import annotations
 
-from typing import Dict, Iterable, Mapping, Optional, Sequence
+from typing import Dict, Iterable, Mapping, Optional, Sequence, Union
 
+import numpy as np
 import torch
 
 from .._validate import as_tensor, check_pd
@@ -151,13 +155,15 @@ class AdaptiveLaw:
     terms : sequence of LawTerm
     projection : Projection, optional
     dead_zone : DeadZone, optional
-    exact : bool
+    exact : bool or sequence of bool (B,)
         Integrate the terms along ``ΓΦ`` exactly (see the module docstring); also switched on by
-        any term built with ``exact=True``.
+        any term built with ``exact=True``.  One flag per batch member integrates only the flagged
+        members exactly, the others with the loop's explicit integrator.  Either way a member
+        without damping (every ``N`` zero) stays explicit.
     """
 
     def __init__(self, Gamma, terms: Iterable[LawTerm], projection: Optional[Projection] = None,
-                 dead_zone: Optional[DeadZone] = None, exact: bool = False):
+                 dead_zone: Optional[DeadZone] = None, exact: Union[bool, Sequence[bool]] = False):
         self.terms = list(terms)
         if not self.terms:
             raise ConfigError("law.terms", "needs at least one term (for example [{type: gradient}])")
@@ -179,7 +185,19 @@ class AdaptiveLaw:
         else:
             raise ConfigError("law.Gamma", f"expected a scalar, (B,), (m, m) or (B, m, m), got shape {tuple(G.shape)}")
         self.Gamma = G
-        self.exact = bool(exact) or any(t.stiff for t in self.terms)
+        if isinstance(exact, (bool, np.bool_)):
+            self.member_exact = None
+            flag = bool(exact)
+        else:
+            try:
+                flags = np.asarray(exact)
+            except (TypeError, ValueError):
+                flags = np.asarray(None)
+            if flags.ndim != 1 or flags.size == 0 or flags.dtype != bool:
+                raise ConfigError("law.exact", f"expected true, false or one flag per batch member, got {exact!r}")
+            self.member_exact = torch.as_tensor(flags)
+            flag = bool(flags.any())
+        self.exact = flag or any(t.stiff for t in self.terms)
         if self.exact and not any(t.phi_direction for t in self.terms):
             raise ConfigError("law.exact", "exact integration needs a term along ΓΦ (gradient, ocm, output_weighting)")
         self.projection = projection
@@ -221,7 +239,21 @@ class AdaptiveLaw:
         for t in self.terms:
             t.bind(self.const, m, p)
         self.m, self.p = m, p
-        self._mask = None
+        # the damping matrix N of the terms along ΓΦ is constant (ν and BᵀPA_c⁻¹B are fixed at build time), so the
+        # members the exact update integrates (damped, and flagged when flags are given) and whether N is diagonal
+        # are decided once here: the update has no branch on tensor values
+        N = self._damping(p, torch.float64, "cpu")
+        mask = N.flatten(1).abs().amax(1) > 0  # (1|B,)
+        if self.member_exact is not None:
+            if mask.numel() not in (1, self.member_exact.numel()):
+                raise ConfigError("law.exact", f"has {self.member_exact.numel()} flags but the law's damping has "
+                                               f"{mask.numel()} members")
+            mask = mask & self.member_exact
+        self._mask3 = mask.reshape(-1, 1, 1)
+        self._all_exact = self.exact and bool(mask.all())
+        self._none_exact = not (self.exact and bool(mask.any()))
+        off = (N - torch.diag_embed(torch.diagonal(N, dim1=-2, dim2=-1))).abs().max().item()
+        self._diag_N = p == 1 or off <= 1e-13 * max(1.0, N.abs().max().item())
         self._bound = True
         return self
 
@@ -252,20 +284,18 @@ class AdaptiveLaw:
         return ctx
 
     def rate(self, Theta: Tensor, Phi: Tensor, signals: Mapping[str, Tensor]) -> Tensor:
-        """Explicit part of ``dΘ/dt``: ``(B, m, p)``."""
+        """Explicit part of ``dΘ/dt``: ``(B, m, p)`` — every term for the explicit members, the terms not along
+        ``ΓΦ`` for the members the exact update integrates (one pass over the terms)."""
         if not self._bound:
             raise BuildError("adaptive law used before bind(); the controller must bind it when the loop is built")
         ctx = self.context(signals)
         y = None
-        keep = None
-        if self.exact:
-            keep = 1.0 - self.exact_mask(Theta.dtype, Theta.device)  # undamped members stay explicit
         for t in self.terms:
             v = t(Theta, Phi, ctx)
-            if self.exact and t.phi_direction:
-                if not bool(keep.any()):
+            if t.phi_direction and not self._none_exact:
+                if self._all_exact:
                     continue
-                v = keep * v
+                v = torch.where(self._mask3.to(v.device), torch.zeros_like(v), v)
             y = v if y is None else y + v
         if y is None:
             y = torch.zeros_like(Theta)
@@ -298,23 +328,27 @@ class AdaptiveLaw:
         return N
 
     def exact_mask(self, dtype=torch.float64, device="cpu") -> Tensor:
-        """Per member (``(1|B, 1, 1)``): 1 where the exact update integrates the terms along ΓΦ (some damping
-        matrix is non-zero), 0 where the member has none and stays with the explicit integrator."""
-        if self._mask is None:
-            N = self._damping(self.p, torch.float64, "cpu")
-            self._mask = (N.flatten(1).abs().amax(1) > 0).to(torch.float64).reshape(-1, 1, 1)
-        return self._mask.to(dtype=dtype, device=device)
+        """Per member (``(1|B, 1, 1)``): 1 where the exact update integrates the terms along ΓΦ (the member is
+        damped — some damping matrix is non-zero — and flagged, when ``exact`` gave flags), 0 where it stays
+        with the explicit integrator."""
+        if not self._bound:
+            raise BuildError("adaptive law used before bind(); the controller must bind it when the loop is built")
+        on = self._mask3 if self.exact else torch.zeros_like(self._mask3)
+        return on.to(dtype=dtype, device=device)
 
     def exact_update(self, Theta: Tensor, Phi: Tensor, signals: Mapping[str, Tensor], dt: float) -> Tensor:
-        """Integrate the terms along ``ΓΦ`` exactly over ``dt`` with ``e`` and ``Φ`` frozen, then apply the
-        projection's :meth:`~Projection.post_step`.
+        """Integrate the terms along ``ΓΦ`` exactly over ``dt`` with ``e`` and ``Φ`` frozen for the members of
+        :meth:`exact_mask`, then apply the projection's :meth:`~Projection.post_step`.
 
         With ``y = Φ (c + wN)``, ``w = ΦᵀΘ`` (B, p) and ``s = ΦᵀΓΦ``:
-        ``dw/dt = s (c + w N)``, so ``ΔΘ = ΓΦ · (c + wN) Δt φ₁(s N Δt)``, ``φ₁(Z) = Z⁻¹(e^Z − I)``.
+        ``dw/dt = s (c + w N)``, so ``ΔΘ = ΓΦ · (c + wN) Δt φ₁(s N Δt)``, ``φ₁(Z) = Z⁻¹(e^Z − I)``
+        (elementwise when ``N`` is diagonal, by a block matrix exponential otherwise).
         No division by ``s``: ``Φ = 0`` gives ``ΔΘ = 0``.
         """
-        ctx = self.context(signals)
+        if self._none_exact:
+            return self.post_step(Theta)
         B, m, p = Theta.shape
+        ctx = self.context(signals)
         c = torch.zeros(B, p, dtype=Theta.dtype, device=Theta.device)
         N = torch.zeros(1, p, p, dtype=Theta.dtype, device=Theta.device)
         for t in self.terms:
@@ -326,35 +360,38 @@ class AdaptiveLaw:
                     N = N + (Ni if Ni.ndim == 3 else Ni.unsqueeze(0)).to(Theta.dtype)
         GPhi = self.gamma_apply(Phi.unsqueeze(2)).squeeze(2)  # (B, m)
         s = (Phi * GPhi).sum(1)
-        if self.dead_zone is not None:
-            s_eff = s * self.dead_zone(ctx).reshape(-1)
-        else:
-            s_eff = s
-        w = torch.einsum("bm,bmp->bp", Phi, Theta)
-        rowrate = c + torch.einsum("bp,bpq->bq", w, N.expand(B, p, p))  # (B, p)
-        Z = s_eff.reshape(-1, 1, 1) * N * dt  # (B, p, p)
-        if p == 1:
-            z = Z.reshape(-1)
+        dz = self.dead_zone(ctx).reshape(-1) if self.dead_zone is not None else None
+        s_eff = s if dz is None else s * dz
+        w = torch.bmm(Phi.unsqueeze(1), Theta).squeeze(1)  # (B, p)
+        if self._diag_N:
+            n = torch.diagonal(N, dim1=-2, dim2=-1)  # (1|B, p)
+            rowrate = c + w * n
+            z = s_eff.unsqueeze(1) * n * dt
             small = z.abs() < 1e-8
             phi1 = torch.where(small, 1.0 + 0.5 * z, torch.expm1(z) / torch.where(small, torch.ones_like(z), z))
-            inc = rowrate * (dt * phi1).unsqueeze(1)
+            inc = rowrate * (dt * phi1)
         else:
+            rowrate = c + torch.bmm(w.unsqueeze(1), N.expand(B, p, p)).squeeze(1)
+            Z = s_eff.reshape(-1, 1, 1) * N * dt
             eye = torch.eye(p, dtype=Theta.dtype, device=Theta.device).expand(B, p, p)
-            top = torch.cat([Z, eye], dim=2)
+            top = torch.cat([Z.expand(B, p, p), eye], dim=2)
             aug = torch.cat([top, torch.zeros_like(top)], dim=1)
             phi1 = torch.linalg.matrix_exp(aug)[:, :p, p:]  # φ₁(Z)
-            inc = dt * torch.einsum("bp,bpq->bq", rowrate, phi1)
-        if self.dead_zone is not None:
-            inc = inc * self.dead_zone(ctx).reshape(-1, 1)
-        inc = inc * self.exact_mask(Theta.dtype, Theta.device).reshape(-1, 1)
-        Theta = Theta + GPhi.unsqueeze(2) * inc.unsqueeze(1)
-        return self.post_step(Theta)
+            inc = dt * torch.bmm(rowrate.unsqueeze(1), phi1).squeeze(1)
+        if dz is not None:
+            inc = inc * dz.unsqueeze(1)
+        new = self.post_step(Theta + GPhi.unsqueeze(2) * inc.unsqueeze(1))
+        if self._all_exact:
+            return new
+        return torch.where(self._mask3.to(Theta.device), new, self.post_step(Theta))
 
     def post_step(self, Theta: Tensor) -> Tensor:
         return self.projection.post_step(Theta) if self.projection is not None else Theta
 
     def describe(self) -> dict:
         d = {"Gamma": self.Gamma.tolist(), "terms": [t.describe() for t in self.terms]}
+        if self.member_exact is not None:
+            d["exact"] = self.member_exact.tolist()
         if self.projection is not None:
             d["projection"] = type(self.projection).__name__
         return d

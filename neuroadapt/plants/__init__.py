@@ -8,12 +8,11 @@ from .flexible_link import FlexibleLink
 from .library import DampedPendulum, LinearPlant, ScalarUncertain, StribeckMass, WingRock
 from .mimo_examples import MimoToy, NormalFormPlant, SisoNormalForm
 from .nlp_plants import MagneticBearing, NLPPlant, SecondOrderNLPPlant, StirredTankReactor, StribeckMassSigned
-from .strict_feedback import SemiStrictFeedbackPlant, YaoTomizukaExample
-from .tao_plants import TaoExample
+from .strict_feedback import SemiStrictFeedbackPlant
 from .tora import TORA
 from .two_link_robot import TwoLinkRobot
 
 __all__ = ["Plant", "MatchedUncertaintyPlant", "LinearPlant", "WingRock", "ScalarUncertain", "StribeckMass",
            "DampedPendulum", "TransportRateModel", "FlexibleLink", "TORA", "NormalFormPlant", "SisoNormalForm",
            "MimoToy", "TwoLinkRobot", "NLPPlant", "StribeckMassSigned", "StirredTankReactor", "MagneticBearing",
-           "SecondOrderNLPPlant", "SemiStrictFeedbackPlant", "YaoTomizukaExample", "TaoExample"]
+           "SecondOrderNLPPlant", "SemiStrictFeedbackPlant"]

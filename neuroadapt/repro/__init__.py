@@ -1,37 +1,55 @@
 """Paper reproductions: the contract behind ``neuroadapt reproduce <id> [--quick] [--json]``.
 
-Each paper is a module ``neuroadapt.repro.<id>`` exposing
+A reproduction is a module (a package, in practice) exposing
 
     ``run(quick: bool, out_dir: str | None, progress: bool) -> list[Claim]``
 
 that runs the paper's experiments (short ones in quick mode), writes figures under
 ``out_dir`` when given, and returns one :class:`Claim` per claim of the paper's sheet,
-with the sheet's ids.  ``papers_repro/<id>/`` holds the configs, a script and
-``REPORT.md``.
+with the sheet's ids.  This package holds only that contract: the claim record, the
+statuses, the table and :func:`reproduce`.  It names no paper.
+
+Discovery
+---------
+:func:`discover` finds the reproductions in two places:
+
+* the subpackages of ``papers_repro`` (the source tree's ``papers_repro/<id>/``, importable
+  after ``pip install -e .``), listed with :func:`pkgutil.iter_modules` over
+  ``papers_repro.__path__``: a new folder is a new reproduction at once, with no registration
+  and no reinstall — the common case, a paper added beside the others in the checkout;
+* the entry-point group ``neuroadapt.reproductions`` (name = the id, value = the module), so a
+  separately installed package can ship its own reproductions without touching this tree.
+
+The folder scan is what makes a checkout work with nothing registered anywhere; the entry points
+are what a third-party distribution can declare, since it cannot add folders to ``papers_repro``.
+On an id found in both, the source tree wins.  Listing the ids imports no paper; a paper's
+module is imported only by :func:`reproduce`.
 
 Statuses: ``PASS``, ``FAIL``, ``NOT REPRODUCED`` (REPORT.md shows why, with
 measurements), ``FULL ONLY`` (quick mode cannot judge it), ``INFO`` (reported, not judged).
-Exit code: 0 when no claim is FAIL, 1 when one is, 2 on usage errors.
+Exit code: 0 when no claim is FAIL, 1 when one is, 2 on usage errors — an unknown id, an
+error raised by the paper's ``run`` for its input or environment (a missing optional
+dependency), or a full-mode run that returned a ``FULL ONLY`` claim (a full run judges
+every claim it can; one that judged less is an error, never a pass).
 """
 from __future__ import annotations
 
 import importlib
+import importlib.metadata
 import json
+import pkgutil
 import sys
 from dataclasses import asdict, dataclass
-from typing import List, Optional
+from typing import Dict, List, Optional
+
+from ..errors import NeuroadaptError
 
 STATUSES = ("PASS", "FAIL", "NOT REPRODUCED", "FULL ONLY", "INFO")
 
-#: paper id -> module path
-PAPERS = {
-    "nguyen2008": "neuroadapt.repro.nguyen2008",
-    "yao1997": "neuroadapt.repro.yao1997",
-    "hoseini_farrokhi": "neuroadapt.repro.hoseini_farrokhi",
-    "annaswamy2001": "neuroadapt.repro.annaswamy2001",
-    "tao2001": "neuroadapt.repro.tao2001",
-    "ordonez2001": "neuroadapt.repro.ordonez2001",
-}
+#: the package whose subpackages are reproductions (``papers_repro/<id>/``)
+SOURCE_PACKAGE = "papers_repro"
+#: entry-point group of reproductions shipped by other distributions (name = id, value = module)
+ENTRY_POINT_GROUP = "neuroadapt.reproductions"
 
 
 @dataclass
@@ -56,17 +74,29 @@ def verdict(ok: bool) -> str:
     return "PASS" if ok else "FAIL"
 
 
-def available() -> List[str]:
-    """Paper ids whose module is installed."""
-    out = []
-    for pid, mod in PAPERS.items():
-        try:
-            importlib.util.find_spec(mod)
-        except ModuleNotFoundError:
-            continue
-        if importlib.util.find_spec(mod) is not None:
-            out.append(pid)
-    return out
+def discover() -> Dict[str, str]:
+    """Paper id -> module path of every reproduction found now (see the module docstring).
+
+    Imports ``papers_repro`` (its ``__init__`` only, no paper) and reads the entry points.
+    """
+    found: Dict[str, str] = {}
+    try:
+        pkg = importlib.import_module(SOURCE_PACKAGE)
+    except ModuleNotFoundError as exc:
+        if exc.name != SOURCE_PACKAGE:
+            raise
+    else:
+        for info in sorted(pkgutil.iter_modules(getattr(pkg, "__path__", [])), key=lambda m: m.name):
+            if info.ispkg and not info.name.startswith("_"):
+                found[info.name] = f"{SOURCE_PACKAGE}.{info.name}"
+    for ep in importlib.metadata.entry_points(group=ENTRY_POINT_GROUP):
+        found.setdefault(ep.name, ep.value)
+    return found
+
+
+#: paper id -> module path: the reproductions found when this module was imported; :func:`reproduce`
+#: looks again (a folder added since is found) and also runs any entry added here by hand.
+PAPERS: Dict[str, str] = discover()
 
 
 def format_table(claims: List[Claim]) -> str:
@@ -83,22 +113,29 @@ def format_table(claims: List[Claim]) -> str:
     return "\n".join(lines)
 
 
+def _fail(msg: str) -> int:
+    print(f"neuroadapt reproduce: {msg}", file=sys.stderr)
+    return 2
+
+
 def reproduce(paper: str, quick: bool = False, as_json: bool = False, out_dir: Optional[str] = None,
               progress: bool = True, stream=None) -> int:
     """Run a paper's reproduction, print its claims table; returns the exit code."""
     stream = stream or sys.stdout
-    if paper not in PAPERS:
-        print(f"neuroadapt reproduce: unknown paper id {paper!r}; known: {', '.join(PAPERS)}", file=sys.stderr)
-        return 2
+    papers = {**discover(), **PAPERS}
+    if paper not in papers:
+        known = ", ".join(sorted(papers)) or f"none (is {SOURCE_PACKAGE} importable? reinstall with pip install -e .)"
+        return _fail(f"unknown paper id {paper!r}; known: {known}")
     try:
-        mod = importlib.import_module(PAPERS[paper])
+        mod = importlib.import_module(papers[paper])
     except ModuleNotFoundError as exc:
-        if exc.name == PAPERS[paper]:
-            print(f"neuroadapt reproduce: {paper} is not implemented in this version; available: "
-                  f"{', '.join(available()) or 'none'}", file=sys.stderr)
-            return 2
+        if exc.name == papers[paper]:
+            return _fail(f"{paper}: its module {papers[paper]!r} is not installed")
         raise
-    claims = mod.run(quick=quick, out_dir=out_dir, progress=progress)
+    try:
+        claims = mod.run(quick=quick, out_dir=out_dir, progress=progress)
+    except NeuroadaptError as exc:
+        return _fail(f"{paper}: {exc}")
     print(f"{paper} ({'quick' if quick else 'full'} mode)", file=stream)
     print(format_table(claims), file=stream)
     if out_dir:
@@ -107,4 +144,8 @@ def reproduce(paper: str, quick: bool = False, as_json: bool = False, out_dir: O
     if as_json:
         obj = {"paper": paper, "mode": "quick" if quick else "full", "claims": [asdict(c) for c in claims]}
         print(json.dumps(obj), file=stream)
+    unjudged = [c.id for c in claims if c.status == "FULL ONLY"]
+    if not quick and unjudged:
+        return _fail(f"{paper}: the full run left {len(unjudged)} claim(s) FULL ONLY ({', '.join(unjudged)}): "
+                     f"a full run must judge every claim")
     return code

@@ -2,9 +2,9 @@
 
 ``python papers_repro/nguyen2008/staged.py run STAGE DIR`` runs one stage of the full mode
 (``e1_table``, ``e1_sweep``, ``e1_tdm_coarse``, ``e1_tdm_fine``, ``e1_tdm_sheet``, ``e2``, ``e2_tdm``) with the
-full-mode settings of :func:`neuroadapt.repro._nguyen.experiments.full_settings` and pickles its
+full-mode settings of :func:`papers_repro.nguyen2008.experiments.full_settings` and pickles its
 result to ``DIR/STAGE.pkl`` (with its wall and CPU time); ``... combine DIR`` judges the claims
-from the pickles exactly as :func:`neuroadapt.repro.nguyen2008.run` does and writes the same
+from the pickles exactly as :func:`papers_repro.nguyen2008.run` does and writes the same
 outputs (``tables.md``, ``results.json``, ``claims.json``, ``figures/``).
 
 The stages do not depend on each other (every stage is a batch of independent members; the E1
@@ -20,8 +20,8 @@ import time
 import torch
 
 from neuroadapt.repro import format_table
-from neuroadapt.repro import nguyen2008 as N
-from neuroadapt.repro._nguyen import experiments as X
+from papers_repro.nguyen2008 import claims as N
+from papers_repro.nguyen2008 import experiments as X
 
 STAGES = ("e1_table", "e1_sweep", "e1_tdm_coarse", "e1_tdm_fine", "e1_tdm_sheet", "e2", "e2_tdm")
 

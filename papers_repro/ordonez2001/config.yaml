@@ -1,5 +1,5 @@
 # Ordóñez & Passino (2001) reproduction: the proposed examples of ordonez_passino_mimo_fuzzy.md §3
-# (the seed gives no numbers). Built in code by neuroadapt.repro.ordonez2001 (builders siso_loop,
+# (the seed gives no numbers). Built in code by papers_repro.ordonez2001 (builders siso_loop,
 # mimo_loop, robot_loop, robot_baseline_loop); this file records the values they use.
 # Error sign: the sheet writes e = r - y; neuroadapt uses e = y - r (its negative). The update law is
 # dTheta/dt = Q zeta S^T with S the framework filtered error and Theta = -theta(sheet).

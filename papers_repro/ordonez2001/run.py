@@ -1,7 +1,7 @@
 """Reproduce Ordóñez & Passino (2001): ``python papers_repro/ordonez2001/run.py [--quick] [--json]``.
 
 Figures and ``results_<mode>.json`` go to ``papers_repro/ordonez2001/figures/``.  Same as
-``neuroadapt reproduce ordonez2001``; the experiments live in :mod:`neuroadapt.repro.ordonez2001`.
+``neuroadapt reproduce ordonez2001``; the experiments live in :mod:`papers_repro.ordonez2001`.
 """
 import os
 import sys

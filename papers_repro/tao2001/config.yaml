@@ -1,12 +1,12 @@
 # Tao (2001), §10.8: the proposed example of tao_deadzone_inverse.md §3 (the source's example could
 # not be located), adaptive-inverse configuration.  `neuroadapt run papers_repro/tao2001/config.yaml`
-# runs it; neuroadapt.repro.tao2001.DEFAULTS holds the same numbers (tests/test_tao2001.py checks it)
+# runs it; papers_repro.tao2001.claims.DEFAULTS holds the same numbers (tests/test_tao2001.py checks it)
 # and runs the four configurations (adaptive / none / fixed / exact inverse) as one batch.
 # Error convention: e = z1 = x1 - r (plant minus reference), as in the chapter; nothing is mapped.
 name: tao2001_adaptive_inverse
 description: Tao 2001 10.8, adaptive backstepping + adaptive dead-zone inverse (proposed example)
 plant:
-  type: neuroadapt.plants.tao_plants:TaoExample   # registered as tao_example; x1' = x2 + 0.5 x1^2; x2' = x3 - sin x2; x3' = -x1 + x2 cos x1 - x3 + (1 + 0.5 cos x1) u
+  type: papers_repro.tao2001.blocks:TaoExample   # registered as tao_example; x1' = x2 + 0.5 x1^2; x2' = x3 - sin x2; x3' = -x1 + x2 cos x1 - x3 + (1 + 0.5 cos x1) u
   theta: [0.5, -1.0]
   x0: [0.0, 0.0, 0.0]
 reference:

@@ -29,7 +29,7 @@ if __name__ == "__main__":
         from dataclasses import asdict
 
         from neuroadapt.repro import format_table
-        from neuroadapt.repro.tao2001 import claims_from_results
+        from papers_repro.tao2001.claims import claims_from_results
         claims = claims_from_results(args.from_results)
         print("tao2001 (full mode, from per-experiment results)")
         print(format_table(claims))

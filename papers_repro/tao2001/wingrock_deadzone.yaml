@@ -2,7 +2,7 @@
 # the actuator and the adaptive dead-zone inverse before it.  The MRAC publishes the adaptation signal
 # e^T P B (neuroadapt.controllers.mrac_deadzone.MRACDeadZone): the inverse's error u - u_d enters the
 # MRAC error equation as a matched input error, so dtheta/dt = -Gamma (e^T P B) omega + f.
-# neuroadapt.repro.tao2001.run_wing_rock runs it beside "no dead zone", "dead zone, no inverse" and
+# papers_repro.tao2001.claims.run_wing_rock runs it beside "no dead zone", "dead zone, no inverse" and
 # "dead zone, exact inverse" as one batch (numbers in REPORT.md).
 name: wingrock_deadzone_inverse
 description: wing rock MRAC with a dead zone in front of the actuator and an adaptive inverse

@@ -1,8 +1,8 @@
 # Yao & Tomizuka (1997), the n = 2 example of sheet §5.2 (yao_tomizuka_arc.md).
-# neuroadapt.repro.yao1997.DEFAULTS holds the same numbers (tests/test_yao1997.py checks it).
+# papers_repro.yao1997.claims.DEFAULTS holds the same numbers (tests/test_yao1997.py checks it).
 # Error convention: e = x1 - x1d is the paper's z1 (plant minus tracked trajectory); nothing is mapped.
 plant:
-  type: yao_tomizuka_example          # x1' = x2 + th1 x1^2 + d1 sin(r1 x2);  x2' = u + th2 (x1^2+x2^2) sin^2 t + d2 cos(r2 x1 x2)
+  type: "papers_repro.yao1997.blocks:YaoTomizukaExample"   # registered as yao_tomizuka_example; x1' = x2 + th1 x1^2 + d1 sin(r1 x2);  x2' = u + th2 (x1^2+x2^2) sin^2 t + d2 cos(r2 x1 x2)
   theta: [-2.0, -3.0]
   r1: 2.0
   r2: 3.0

@@ -1,10 +1,10 @@
 # Yao & Tomizuka (1997), sheet §5: ARC, DRC and AC at d1 = d2 = 0, one batched run (members 0, 1, 2).
 # Run: neuroadapt run papers_repro/yao1997/d0.yaml --out runs/yao1997_d0
-# e = x1 - x1d is the paper's z1 (no mapping). Same numbers as config.yaml / neuroadapt.repro.yao1997.DEFAULTS.
+# e = x1 - x1d is the paper's z1 (no mapping). Same numbers as config.yaml / papers_repro.yao1997.claims.DEFAULTS.
 name: yao1997_d0
 description: "Yao & Tomizuka 1997, n = 2 example, d1 = d2 = 0: ARC / DRC / AC"
 plant:
-  type: "neuroadapt.plants.strict_feedback:YaoTomizukaExample"
+  type: "papers_repro.yao1997.blocks:YaoTomizukaExample"
   d1: [0, 0, 0]
   d2: [0, 0, 0]
   theta: [-2.0, -3.0]

@@ -1,5 +1,5 @@
 # Flexible link, normalisation (c), printed gains, actuator-level design (sheet §3.6-3.7, §6 settings).
-# The plant block and the controller are the ones neuroadapt.repro.hoseini_farrokhi builds.
+# The plant block and the controller are the ones papers_repro.hoseini_farrokhi builds.
 plant:
   type: "neuroadapt.plants.flexible_link:FlexibleLink"
   normalisation: c

@@ -19,7 +19,7 @@ controller:
   gamma_phi: 1.0
   epsilon: 1.0
 comparison:
-  type: "neuroadapt.controllers.tora_backstepping:TORABacksteppingStandIn"   # a stand-in, NOT Karagiannis et al. (2005)
+  type: "papers_repro.hoseini_farrokhi.blocks:TORABacksteppingStandIn"   # a stand-in, NOT Karagiannis et al. (2005)
   c: 2.5
   k1: 400.0
   k2: 40.0

@@ -1,6 +1,6 @@
 # Nguyen, Krishnakumar & Boskovic (2008), scalar benchmark E1 (nguyen_ocm.md §7.1): MRAC, σ-mod, e-mod and
 # OCM side by side at Γ = 1e4, one batch member each (the full table of the reproduction adds Γ = 1e2, 1e5 and
-# the exact-update members; it is built in code by neuroadapt.repro._nguyen.e1 with these values).
+# the exact-update members; it is built in code by papers_repro.nguyen2008.e1 with these values).
 # Error sign: the paper writes e = x_m − x; neuroadapt uses e = x − x_m, so the laws read
 # dθ/dt = Γ x (p b e + ν x θ b p a_m⁻¹ b) — the paper's −Γ x (e p b − ν x θ b p a_m⁻¹ b) with e negated.
 # The paper's u = k_x x + k_r r − θ x with k_x = −2 is MRAC's u = −K_x x + K_r r − θ x with K_x = +2.

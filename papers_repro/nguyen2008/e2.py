@@ -22,13 +22,12 @@ from typing import Dict, List, Sequence
 import numpy as np
 import torch
 
-from ...analysis.metrics import hf_fraction
-from ...controllers.dynamic_inversion import DynamicInversionController
-from ...laws import AdaptiveLaw, EModification, Gradient, OptimalControlModification, SigmaModification
-from ...plants.aircraft import TransportRateModel
-from ...reference import Doublet, ReferenceModel
-from ...sim import ClosedLoop
-from .laws import MemberExactLaw
+from neuroadapt.analysis.metrics import hf_fraction
+from neuroadapt.controllers.dynamic_inversion import DynamicInversionController
+from neuroadapt.laws import AdaptiveLaw, EModification, Gradient, OptimalControlModification, SigmaModification
+from neuroadapt.plants.aircraft import TransportRateModel
+from neuroadapt.reference import Doublet, ReferenceModel
+from neuroadapt.sim import ClosedLoop
 
 OMEGA = np.array([3.5, 2.5, 2.0])  # roll, pitch, yaw bandwidths (rad/s), sheet §4.2
 ZETA = 1.0 / math.sqrt(2.0)
@@ -95,7 +94,7 @@ def build(cases: Sequence[Case], scenario: Scenario, damage: float = 1.0) -> Clo
         terms.append(EModification(mu))
     if (nu > 0).any() or exact.any():
         terms.append(OptimalControlModification(nu))
-    law = MemberExactLaw(G, terms, exact) if exact.any() else AdaptiveLaw(G, terms)
+    law = AdaptiveLaw(G, terms, exact=exact if exact.any() else False)  # flagged members integrated exactly
     ctrl = DynamicInversionController(law, omega=OMEGA, zeta=ZETA, augment=aug)
     ref = ReferenceModel(np.diag(-OMEGA), np.diag(OMEGA))
     cmd = Doublet(amplitude=[0.0, scenario.amp, 0.0], t0=scenario.t0, width=scenario.width, channels=3)
@@ -148,7 +147,7 @@ def criteria(scenario: Scenario):
     * ``osc``: total variation of the rate error over the last 2 s of the run > 0.01 rad/s (the last
       window starts ``T − 2 − t_last_step`` s after the last doublet step).
     """
-    from ...analysis.margins import Divergence, OscillationOnset
+    from neuroadapt.analysis.margins import Divergence, OscillationOnset
 
     T = scenario.T
     return {"div": Divergence(0.5, "plant.x", channels=[0, 1, 2]),
@@ -163,7 +162,7 @@ def delay_margins(cases: Sequence[Case], scenario: Scenario, dt: float, tau_max,
     With ``keep_traces`` the pitch rate ``q`` and its reference of every probe are kept (decimated to
     ``trace_period``) for the Fig. 12 layout: ``result.traces[(case_index, delay)] = (t, q, q_m)``.
     """
-    from ...analysis.margins import delay_margin_bisection
+    from neuroadapt.analysis.margins import delay_margin_bisection
 
     traces = {}
 

@@ -8,15 +8,15 @@ a batch member.
 from __future__ import annotations
 
 import math
-import sys
 import time
-from dataclasses import dataclass, field, replace
-from typing import Dict, List, Optional, Sequence, Tuple
+from dataclasses import dataclass, replace
+from typing import Optional, Tuple
 
 import numpy as np
-import torch
 
-from ...analysis.margins import loop_margins
+from neuroadapt.analysis.margins import loop_margins
+from neuroadapt.repro.support import log
+
 from . import e1, e2, linear
 
 
@@ -53,9 +53,8 @@ class Settings:
     tdm_sheet: Optional[dict] = None
 
 
-def _log(progress, msg):
-    if progress:
-        print(f"[nguyen2008] {msg}", file=sys.stderr, flush=True)
+def _log(progress: bool, msg: str) -> None:
+    log("nguyen2008", progress, msg)
 
 
 # ============================================================================ settings
@@ -192,7 +191,7 @@ def e1_dt_sweep(S: Settings, table: dict, progress=False) -> dict:
 
 def e1_steady_error(S: Settings, progress=False) -> dict:
     """OCM steady error for a constant command r = 1 vs the exact equilibrium e_ss(ν) of §3.2 (claim 4)."""
-    from ...reference import Constant
+    from neuroadapt.reference import Constant
 
     mem = [e1.ocm(G, nu) for G in S.ess_gammas for nu in S.ess_nus]
     mem = _auto_exact_e1(mem, S.ess_dt)

@@ -15,22 +15,22 @@ interval; the mode is decayed within a few steps).
 from __future__ import annotations
 
 import json
-import math
 import os
 import time
-from typing import Dict, List, Optional
+from typing import List, Optional
 
 import numpy as np
 import torch
 
-from . import Claim, verdict
-from ..controllers.nn_output_feedback import (NNOutputFeedback, best_frozen_gain_growth_rate, lqr_gain,
-                                              linear_closed_loop)
-from ..controllers.tora_backstepping import TORABacksteppingStandIn
-from ..observers import TappedDelayLine
-from ..plants.flexible_link import FlexibleLink, design_model
-from ..plants.tora import TORA, tora_design_model
-from ..sim.loop import ClosedLoop
+from neuroadapt.controllers.nn_output_feedback import (NNOutputFeedback, best_frozen_gain_growth_rate, lqr_gain,
+                                                       linear_closed_loop)
+from neuroadapt.observers import TappedDelayLine
+from neuroadapt.plants.flexible_link import FlexibleLink, design_model
+from neuroadapt.plants.tora import TORA, tora_design_model
+from neuroadapt.repro import Claim, verdict
+from neuroadapt.sim.loop import ClosedLoop
+
+from .blocks import TORABacksteppingStandIn
 
 #: Printed gains, signs as reconstructed (sheet §3.6, §4.4).
 KC_FLEX = [35.47, 9.44, -36.89, -13.59]
@@ -183,7 +183,7 @@ def protocol_batch(B: int, seed: int, T: float = 20.0, dt: float = 5e-3, variant
     xi0 = d * g.uniform(0.5, 1.0, size=(B, 1))
     A, b, c = design_model(1.15, 0.8, 3.0, "a")
     k_c, _ = lqr_gain(A, b, np.eye(4), variant.pop("gamma_lqr", 0.01))
-    from ..observers.luenberger import place_observer_gain
+    from neuroadapt.observers.luenberger import place_observer_gain
 
     k_o = place_observer_gain(A, c.reshape(1, 4), [-20, -22, -24, -26]).numpy().reshape(-1)
     fac2 = np.vstack([fac, fac])

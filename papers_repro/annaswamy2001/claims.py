@@ -11,7 +11,7 @@ plants and the reactor controller exist but no reactor/bearing claim is judged i
 
 Quick mode judges items 1, 2 (on a 60 s run), 8 (on the first 60 s), 9 (5 s), X and the
 observer; the window items 3–7 are FULL ONLY.  Full mode runs the 220- and 366-minute friction
-runs at dt = 1 ms with the scalar RK4 kernel (:mod:`neuroadapt.repro._friction_kernel`), compiled
+runs at dt = 1 ms with the scalar RK4 kernel (:mod:`papers_repro.annaswamy2001.friction_kernel`), compiled
 by numba when installed (about 10 s per 220-minute run); without numba the long runs are not
 attempted (hours in plain Python) and their claims stay FULL ONLY with that reason.
 """
@@ -26,8 +26,10 @@ from typing import Dict, List, Optional
 import numpy as np
 import torch
 
-from . import Claim, verdict
-from . import _friction_kernel as K
+from neuroadapt.repro import Claim, verdict
+from neuroadapt.repro.support import log
+
+from . import friction_kernel as K
 
 TH_MIN, TH_MAX = 400.0, 1.0e4
 THETA_TRUE = 1.0 / 0.018 ** 2
@@ -41,16 +43,15 @@ def _fmt(x, d=3):
     return f"{x:.{d}g}"
 
 
-def _log(progress, msg):
-    if progress:
-        print(f"[annaswamy2001] {msg}", flush=True)
+def _log(progress: bool, msg: str) -> None:
+    log("annaswamy2001", progress, msg)
 
 
 # ====================================================================== claim 1
 
 def claim1(quick: bool) -> Claim:
     """Min–max solver against the brute-force oracle (sheet §5 item 1)."""
-    from ..laws.minmax import brute_force_minmax, concave_cover, lemma31, max_J
+    from neuroadapt.laws.minmax import brute_force_minmax, concave_cover, lemma31, max_J
 
     rng = np.random.default_rng(2001)
     n = 40 if quick else 200
@@ -170,11 +171,11 @@ def _swap_claim(T: float) -> Claim:
 
 def _cross_check() -> Claim:
     """Kernel vs the ClosedLoop of StribeckMassSigned + StribeckNLPController (every mode, both signs)."""
-    from ..controllers.nlp_adaptive import StribeckNLPController
-    from ..plants.nlp_plants import StribeckMassSigned
-    from ..reference.commands import Sine
-    from ..reference.model import ReferenceModel
-    from ..sim import ClosedLoop
+    from .blocks import StribeckNLPController
+    from neuroadapt.plants.nlp_plants import StribeckMassSigned
+    from neuroadapt.reference.commands import Sine
+    from neuroadapt.reference.model import ReferenceModel
+    from neuroadapt.sim import ClosedLoop
 
     worst = 0.0
     sF = [-1.0, 1.0]
@@ -369,11 +370,11 @@ def observer_coeffs(p):
 
 
 def observer_claims(quick: bool) -> List[Claim]:
-    from ..controllers.base import Controller
-    from ..observers.nlp_adaptive_observer import NLPAdaptiveObserver
-    from ..plants.nlp_plants import SecondOrderNLPPlant
-    from ..reference.commands import SumOfSines
-    from ..sim import ClosedLoop
+    from neuroadapt.controllers.base import Controller
+    from neuroadapt.observers.nlp_adaptive_observer import NLPAdaptiveObserver
+    from neuroadapt.plants.nlp_plants import SecondOrderNLPPlant
+    from neuroadapt.reference.commands import SumOfSines
+    from neuroadapt.sim import ClosedLoop
 
     class _OpenLoop(Controller):
         def output(self, t, s, sig):
@@ -418,9 +419,9 @@ def reactor_claims(quick: bool) -> List[Claim]:
                       "full mode only (about 10 s: a grid LP at every RK4 stage), outside the quick budget", "FULL ONLY"),
                 Claim("R2", "reactor: final-25 % max|e_c| of min–max below the linear-adaptive controller's (ours)",
                       "chapter: min–max beat linear adaptive", "needs the full run", "FULL ONLY")]
-    from ..controllers.nlp_adaptive import ReactorNLPController
-    from ..plants.nlp_plants import StirredTankReactor
-    from ..sim import ClosedLoop
+    from .blocks import ReactorNLPController
+    from neuroadapt.plants.nlp_plants import StirredTankReactor
+    from neuroadapt.sim import ClosedLoop
 
     res = {}
     for mode in ("minmax", "linear"):

@@ -6,7 +6,7 @@ no numbers, §4).  The four configurations — adaptive inverse, no inverse, fix
 inverse ``θ ≡ θ(0)``, exact inverse ``θ ≡ θ*`` — and the Γ sweep of C7 are members of one
 batched closed loop::
 
-    TaoExample (10.130) ← DeadZone ← AdaptiveDeadZoneInverse ← TaoBackstepping (10.131–10.142)
+    TaoExample (10.130) ← DeadZone ← AdaptiveDeadZoneInverse ← TaoExampleBackstepping (10.131–10.142)
 
 (the inverse's ``enabled``/``Gamma``/``theta0`` per member make the four configurations),
 plus a :class:`LyapunovMonitor` after the dead zone that integrates ``∫ z_3 β_0 d_n dt`` for C3.
@@ -24,7 +24,7 @@ FULL ONLY.
 Full mode runs its four experiments (main, stress, sweep, wing rock) in worker processes
 (``$NEUROADAPT_TAO2001_JOBS``, default ``min(3, CPUs)``); each writes
 ``results/tao2001_full_<experiment>.json`` when it finishes, and :func:`claims_from_results`
-judges the claims from those files.  The simulations use ``TaoBackstepping(partials="closed_form")``
+judges the claims from those files.  The simulations use ``TaoExampleBackstepping(partials="closed_form")``
 (the same law as the ``torch.func`` recursion, checked in the tests; C1 uses the recursion).
 """
 from __future__ import annotations
@@ -34,21 +34,21 @@ import inspect
 import json
 import math
 import os
-import sys
 import time
 from typing import Dict, List, Optional
 
 import numpy as np
 import torch
 
-from ..actuators import (AdaptiveDeadZoneInverse, DeadZone, dead_zone_inverse, inverse_error,
-                         inverse_error_bound)
-from ..controllers.backstepping import SineWithDerivatives
-from ..controllers.tao_backstepping import TaoBackstepping, f_s
-from ..plants.tao_plants import TaoExample
-from ..sim import ClosedLoop
-from ..sim.block import Block, StateDecl
-from . import Claim, verdict
+from neuroadapt.actuators import (AdaptiveDeadZoneInverse, DeadZone, dead_zone_inverse, inverse_error,
+                                  inverse_error_bound)
+from neuroadapt.controllers.backstepping import SineWithDerivatives
+from neuroadapt.controllers.tao_backstepping import f_s
+from neuroadapt.repro import Claim, verdict
+from neuroadapt.repro.support import log
+from neuroadapt.sim import ClosedLoop
+
+from .blocks import LyapunovMonitor, TaoExample, TaoExampleBackstepping
 
 #: the proposed example of sheet §3 (the same numbers as papers_repro/tao2001/config.yaml)
 DEFAULTS = {
@@ -71,7 +71,7 @@ DEFAULTS = {
     "T_quick": 3.0,
     "dt_c4_quick": 0.04,
     "windows": [(0.0, 10.0), (10.0, 20.0), (20.0, 40.0), (40.0, 60.0)],
-    # simulations use the closed-form partials of TaoBackstepping (the same law; C1 and the tests use and
+    # simulations use the closed-form partials of TaoExampleBackstepping (the same law; C1 and the tests use and
     # check the torch.func recursion)
     "partials": "closed_form",
 }
@@ -87,42 +87,13 @@ BOUNDED_X = 1e3  # |x| above this (or a divergence flag) counts as unbounded
 
 
 def _log(progress: bool, msg: str) -> None:
-    if progress:
-        print(f"[tao2001] {msg}", file=sys.stderr, flush=True)
+    log("tao2001", progress, msg)
 
 
 def theta_star(dz: dict = None) -> List[float]:
     """``θ* = (m_r, m_r b_r, m_l, m_l b_l)`` of the dead zone."""
     d = DEFAULTS["dead_zone"] if dz is None else dz
     return [d["m_r"], d["m_r"] * d["b_r"], d["m_l"], d["m_l"] * d["b_l"]]
-
-
-# ------------------------------------------------------------------------------ monitor
-class LyapunovMonitor(Block):
-    """Diagnostic block after the dead zone: ``d_n`` and ``I(t) = ∫ z_3 β_0 d_n dt`` (claim C3).
-
-    ``d_n`` (10.11) from the true dead-zone parameters, the inverse's ``v``, ``χ̂`` and ``u_d``.
-    Reads ``u_d``, ``v``, ``chi_hat``, ``dV_du``; passes ``u_plant`` through.  State ``I`` (1,).
-    """
-
-    def __init__(self, m_r, m_l, b_r, b_l):
-        super().__init__()
-        self.p = (float(m_r), float(m_l), float(b_r), float(b_l))
-
-    def state_decl(self):
-        return {"I": StateDecl((1,))}
-
-    def initial_state(self, batch, dtype, device):
-        return {"I": torch.zeros(batch, 1, dtype=dtype, device=device)}
-
-    def output(self, t, s, sig):
-        m_r, m_l, b_r, b_l = self.p
-        ch = sig["chi_hat"]
-        d_n = inverse_error(sig["v"], sig["u_d"], ch[:, :1], ch[:, 1:], m_r, m_l, b_r, b_l)
-        return {"d_n": d_n, "u_minus_ud": sig["u_plant"] - sig["u_d"]}
-
-    def derivative(self, t, s, sig):
-        return {"I": sig["dV_du"] * sig["d_n"]}
 
 
 # ------------------------------------------------------------------------------ building
@@ -156,11 +127,11 @@ def build_loop(configs, Gammas=None, Gamma_s=None, c=None, x0=None, monitor: boo
     dz = DEFAULTS["dead_zone"]
     th0, G, en = member_specs(configs, Gammas)
     plant = TaoExample(theta=DEFAULTS["theta_s"], x0=DEFAULTS["x0"] if x0 is None else x0)
-    ctrl = TaoBackstepping(c=DEFAULTS["c"] if c is None else c,
-                           Gamma_s=DEFAULTS["Gamma_s"] if Gamma_s is None else Gamma_s,
-                           M_s=DEFAULTS["M_s"], f0=DEFAULTS["f0"], sigma0=DEFAULTS["sigma0"],
-                           theta0=DEFAULTS["theta_s0"],
-                           partials=DEFAULTS["partials"] if partials is None else partials)
+    ctrl = TaoExampleBackstepping(c=DEFAULTS["c"] if c is None else c,
+                                  Gamma_s=DEFAULTS["Gamma_s"] if Gamma_s is None else Gamma_s,
+                                  M_s=DEFAULTS["M_s"], f0=DEFAULTS["f0"], sigma0=DEFAULTS["sigma0"],
+                                  theta0=DEFAULTS["theta_s0"],
+                                  partials=DEFAULTS["partials"] if partials is None else partials)
     inv = AdaptiveDeadZoneInverse(DEFAULTS["theta_a"], DEFAULTS["theta_b"], th0, Gamma=G, enabled=en)
     acts = [inv, DeadZone(m_r=dz["m_r"], m_l=dz["m_l"], b_r=dz["b_r"], b_l=dz["b_l"])]
     if monitor:
@@ -736,11 +707,11 @@ def build_wing_rock(configs=WING_ROCK_CONFIGS, Gamma: Optional[float] = None) ->
     The controller is :class:`~neuroadapt.controllers.mrac_deadzone.MRACDeadZone` (adaptation signal
     ``eᵀPB``); the inverse uses the box, ``θ(0)`` and Γ of §3.
     """
-    from ..approximators import GaussianRBF
-    from ..controllers.mrac_deadzone import MRACDeadZone
-    from ..laws import AdaptiveLaw, Gradient
-    from ..plants import WingRock
-    from ..reference import ReferenceModel, SumOfSines
+    from neuroadapt.approximators import GaussianRBF
+    from neuroadapt.controllers.mrac_deadzone import MRACDeadZone
+    from neuroadapt.laws import AdaptiveLaw, Gradient
+    from neuroadapt.plants import WingRock
+    from neuroadapt.reference import ReferenceModel, SumOfSines
 
     W = WING_ROCK
     dz = DEFAULTS["dead_zone"]

@@ -23,15 +23,15 @@ from typing import Dict, List, Optional
 import numpy as np
 import torch
 
-from ..approximators import GaussianRBF, MLP, FuzzyBasis, TakagiSugeno
-from ..controllers.direct_adaptive_fuzzy import (DirectAdaptiveFuzzy, FeedbackLinearization, ProductFeatures,
-                                                  spooner_passino)
-from ..controllers.robot_baselines import ComputedTorque, JointPD
-from ..plants.mimo_examples import MimoToy, SisoNormalForm
-from ..plants.two_link_robot import TwoLinkRobot
-from ..reference.analytic import AnalyticSines
-from ..sim.loop import ClosedLoop
-from . import Claim, verdict
+from neuroadapt.approximators import GaussianRBF, MLP, FuzzyBasis, TakagiSugeno
+from neuroadapt.controllers.direct_adaptive_fuzzy import (DirectAdaptiveFuzzy, FeedbackLinearization, ProductFeatures,
+                                                          spooner_passino)
+from neuroadapt.controllers.robot_baselines import ComputedTorque, JointPD
+from neuroadapt.plants.mimo_examples import MimoToy, SisoNormalForm
+from neuroadapt.plants.two_link_robot import TwoLinkRobot
+from neuroadapt.reference.analytic import AnalyticSines
+from neuroadapt.repro import Claim, verdict
+from neuroadapt.sim.loop import ClosedLoop
 
 DT = 5e-3
 Tensor = torch.Tensor

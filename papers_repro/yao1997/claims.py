@@ -21,18 +21,19 @@ from __future__ import annotations
 import json
 import math
 import os
-import sys
 import time
 from typing import Dict, List, Optional
 
 import numpy as np
 import torch
 
-from ..controllers.backstepping import KAPPA, BacksteppingARC, SineWithDerivatives
-from ..estimators import SmoothBoxProjection
-from ..plants.strict_feedback import YaoTomizukaExample
-from ..sim import ClosedLoop
-from . import Claim, verdict
+from neuroadapt.controllers.backstepping import KAPPA, BacksteppingARC, SineWithDerivatives
+from neuroadapt.estimators import SmoothBoxProjection
+from neuroadapt.repro import Claim, verdict
+from neuroadapt.repro.support import log
+from neuroadapt.sim import ClosedLoop
+
+from .blocks import YaoTomizukaExample
 
 #: the example of sheet §5.2 (the same numbers as papers_repro/yao1997/config.yaml)
 DEFAULTS = {
@@ -65,8 +66,7 @@ VS_BOUND = KAPPA * (1.0 * 0.5 + 0.5 * 1.0) / (2 * 5.0)
 
 
 def _log(progress: bool, msg: str) -> None:
-    if progress:
-        print(f"[yao1997] {msg}", file=sys.stderr, flush=True)
+    log("yao1997", progress, msg)
 
 
 # ------------------------------------------------------------------------------------------ building

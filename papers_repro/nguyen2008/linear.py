@@ -22,7 +22,7 @@ from typing import Dict, Sequence
 
 import numpy as np
 
-from ...analysis.margins import loop_margins
+from neuroadapt.analysis.margins import loop_margins
 
 #: Pitch axis of the seed's design (ω = 2.5 rad/s, ζ = 1/√2).
 PITCH = (2.0 * 2.5 / np.sqrt(2.0), 2.5 ** 2)

@@ -21,9 +21,9 @@ from __future__ import annotations
 
 import torch
 
-from ..errors import BuildError, ConfigError
-from ..registry import register
-from .base import Controller
+from neuroadapt.errors import BuildError, ConfigError
+from neuroadapt.registry import register
+from neuroadapt.controllers.base import Controller
 
 Tensor = torch.Tensor
 

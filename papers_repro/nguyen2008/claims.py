@@ -31,9 +31,10 @@ from typing import Dict, List, Optional
 
 import numpy as np
 
-from . import Claim, verdict
-from ._nguyen import experiments as X
-from ._nguyen import e1 as _e1
+from neuroadapt.repro import Claim, verdict
+
+from . import e1 as _e1
+from . import experiments as X
 
 PAPER = "nguyen2008"
 THETA_WANDER = 5.0 * _e1.THETA_STAR  # |θ| above this = weights wandered off (sampling blow-up)
@@ -435,7 +436,7 @@ def _jsonable(o):
 
 def write_outputs(R, claims, out_dir: str, progress: bool = False) -> None:
     """``results.json`` (every measurement), ``claims.json`` and the figures under ``out_dir/figures``."""
-    from ._nguyen import figures as F
+    from . import figures as F
 
     os.makedirs(os.path.join(out_dir, "figures"), exist_ok=True)
     fd = os.path.join(out_dir, "figures")

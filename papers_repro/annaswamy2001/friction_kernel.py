@@ -2,7 +2,7 @@
 
 The 220- and 366-minute runs of the chapter are 1.3·10⁷–2.2·10⁷ steps at dt = 1 ms.  This
 kernel integrates *the same equations* as :class:`neuroadapt.plants.nlp_plants.StribeckMassSigned`
-+ :class:`neuroadapt.controllers.nlp_adaptive.StribeckNLPController` + the second-order reference
++ :class:`papers_repro.annaswamy2001.blocks.StribeckNLPController` + the second-order reference
 model (controller evaluated at every RK4 stage), one member at a time on Python floats,
 compiled with numba when it is installed (about 10⁷ steps/s) and plain Python otherwise
 (about 10⁴ steps/s).  ``tests/test_annaswamy2001.py`` checks it against the

@@ -16,20 +16,19 @@ with per-member ``σ``, ``μ``, ``ν`` (zero switches a term off) and per-member
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, replace
 from typing import Dict, List, Optional, Sequence
 
 import numpy as np
 import torch
 
-from ...analysis.metrics import hf_fraction
-from ...approximators import PlantRegressor
-from ...controllers import MRAC
-from ...laws import AdaptiveLaw, EModification, Gradient, OptimalControlModification, SigmaModification
-from ...plants import ScalarUncertain
-from ...reference import ReferenceModel, SquareWave
-from ...sim import ClosedLoop
-from .laws import MemberExactLaw
+from neuroadapt.analysis.metrics import hf_fraction
+from neuroadapt.approximators import PlantRegressor
+from neuroadapt.controllers import MRAC
+from neuroadapt.laws import AdaptiveLaw, EModification, Gradient, OptimalControlModification, SigmaModification
+from neuroadapt.plants import ScalarUncertain
+from neuroadapt.reference import ReferenceModel, SquareWave
+from neuroadapt.sim import ClosedLoop
 
 #: E1 constants (paper sign convention where it matters: k_x = −2 in u = k_x x + k_r r − θ x).
 A, B, THETA_STAR, A_M, B_M, K_X, K_R, Q, PERIOD = 1.0, 1.0, 2.0, -1.0, 1.0, -2.0, 1.0, 1.0, 10.0
@@ -95,10 +94,7 @@ def build(members: Sequence[Member]) -> ClosedLoop:
         terms.append(EModification(mu))
     if (nu > 0).any() or exact.any():
         terms.append(OptimalControlModification(nu))
-    if exact.any():
-        law = MemberExactLaw(G, terms, exact)
-    else:
-        law = AdaptiveLaw(G, terms)
+    law = AdaptiveLaw(G, terms, exact=exact if exact.any() else False)  # flagged members integrated exactly
     plant = ScalarUncertain(a=A, b=B, theta_true=THETA_STAR, x0=(0.0,))
     ctrl = MRAC(PlantRegressor(plant), law, Q=[[Q]], K_x=[[-K_X]], K_r=[[K_R]])
     ref = ReferenceModel.first_order(A_M, B_M)
@@ -200,7 +196,7 @@ def criteria(T: float):
     * ``div``: ``|x| > 20`` within the run (or the divergence guard);
     * ``osc``: total variation of ``e`` over the last 2 s ``> 0.5`` (onset of a sustained oscillation).
     """
-    from ...analysis.margins import Divergence, OscillationOnset
+    from neuroadapt.analysis.margins import Divergence, OscillationOnset
 
     return {"div": Divergence(20.0, "plant.x"), "osc": OscillationOnset((T - 2.0, T), 0.5, "e")}
 
@@ -208,7 +204,7 @@ def criteria(T: float):
 def bracket_guess(member: Member) -> tuple:
     """A first bracket for the bisection of an OCM member: ``[0.4 c, 2.5 c]`` with ``c = max(τ*, lin)``
     (the Γ → ∞ limit and the frozen linearisation); ``(nan, nan)`` (log-spaced search) for the other laws."""
-    from ...analysis.margins import loop_margins
+    from neuroadapt.analysis.margins import loop_margins
 
     if member.law != "OCM" or member.nu <= 0:
         return (math.nan, math.nan)
@@ -228,7 +224,7 @@ def delay_margins(configs: Sequence[Member], dt: float, T: float, tau_max, probe
     with the exact update of their terms along ΓΦ (the damping rate ``λ = νΓx²/2`` reaches ``λΔt ≫ 2.78``
     once a delayed run grows to ``|x| ≈ 20``, where explicit RK4 would report a numerical divergence).
     """
-    from ...analysis.margins import delay_margin_bisection
+    from neuroadapt.analysis.margins import delay_margin_bisection
 
     cfg = [replace(c, exact=True) if c.nu > 0 else c for c in configs]
     br = np.array([bracket_guess(c) for c in cfg]) if brackets else None

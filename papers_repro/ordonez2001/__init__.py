@@ -1,0 +1,8 @@
+"""Reproduction of Ordóñez & Passino (2001), MIMO direct adaptive fuzzy/neural control: ``neuroadapt reproduce ordonez2001``.
+
+``run(quick, out_dir, progress) -> list[Claim]`` lives in :mod:`.claims`; ``run.py`` is the script,
+``REPORT.md`` the report.
+"""
+from .claims import run
+
+__all__ = ["run"]
