@@ -69,6 +69,27 @@ class Claim:
             setattr(self, f, str(getattr(self, f)))
 
 
+class MissingExtra(NeuroadaptError):
+    """A full run needs an optional dependency that is not installed (``reproduce`` exits 2).
+
+    Parameters
+    ----------
+    package : str
+        The missing import (``"numba"``).
+    extra : str
+        The optional-dependency group of ``pyproject.toml`` that installs it (``"fast"``).
+    needed_for : str
+        What needs it, for the message.
+    alternative : str, optional
+        How to run without it, if there is a way.
+    """
+
+    def __init__(self, package: str, extra: str, needed_for: str, alternative: str = ""):
+        self.package, self.extra = package, extra
+        msg = f"{needed_for} needs {package}, which is not installed: pip install -e \".[{extra}]\""
+        super().__init__(msg + (f" ({alternative})" if alternative else ""))
+
+
 def verdict(ok: bool) -> str:
     """``PASS`` or ``FAIL``."""
     return "PASS" if ok else "FAIL"

@@ -12,8 +12,9 @@ plants and the reactor controller exist but no reactor/bearing claim is judged i
 Quick mode judges items 1, 2 (on a 60 s run), 8 (on the first 60 s), 9 (5 s), X and the
 observer; the window items 3–7 are FULL ONLY.  Full mode runs the 220- and 366-minute friction
 runs at dt = 1 ms with the scalar RK4 kernel (:mod:`papers_repro.annaswamy2001.friction_kernel`), compiled
-by numba when installed (about 10 s per 220-minute run); without numba the long runs are not
-attempted (hours in plain Python) and their claims stay FULL ONLY with that reason.
+by numba (about 10 s per 220-minute run).  Without numba a full run stops before it starts, naming
+the extra to install (``pip install -e ".[fast]"``), unless ``NEUROADAPT_NO_NUMBA=1`` asks for the
+plain-Python kernel (hours); it never answers FULL ONLY.
 """
 from __future__ import annotations
 
@@ -317,14 +318,6 @@ def friction_claims(quick: bool, progress: bool, out_dir: Optional[str], timing:
         timing["friction_s"] = time.perf_counter() - tic
         return C
 
-    if not K.HAVE_NUMBA:
-        reason = "full friction runs need numba (pip install numba): plain Python takes ~8 min per 220-min run"
-        for tag in ("2-phys", "2-printed", "3", "4-phys", "4-printed", "5", "6-phys", "6-printed", "7", "8"):
-            C.append(Claim(tag, "friction run statistics", "sheet §5", reason, "FULL ONLY"))
-        C.append(_swap_claim(5.0))
-        C.append(_cross_check())
-        return C
-
     T1, T3 = 220 * MIN, 366 * MIN
     W1 = [(0.0, 6 * MIN), (T1 - 6 * MIN, T1), (54 * MIN, 60 * MIN), (MIN, T1)]
     W3 = [(0.0, 6 * MIN), (T3 - 6 * MIN, T3), (54 * MIN, 60 * MIN), (MIN, T3)]
@@ -449,6 +442,8 @@ def reactor_claims(quick: bool) -> List[Claim]:
 
 def run(quick: bool = True, out_dir: Optional[str] = None, progress: bool = False) -> List[Claim]:
     """Run the reproduction; returns the claims (sheet §5 ids, plus X, O1–O2 and the wall time T)."""
+    if not quick:
+        K.check_full_runs()  # before anything runs: a full run without numba stops here or is asked for
     torch.set_num_threads(1)
     timing: Dict[str, float] = {}
     tic = time.perf_counter()

@@ -15,17 +15,41 @@ from __future__ import annotations
 
 import math
 import os
+import sys
 
 import numpy as np
 
-try:  # optional accelerator; NEUROADAPT_NO_NUMBA=1 forces the plain-Python path
-    if os.environ.get("NEUROADAPT_NO_NUMBA"):
-        raise ImportError("disabled by NEUROADAPT_NO_NUMBA")
+from neuroadapt.repro import MissingExtra
+
+#: environment variable: set to run the plain-Python kernel even where numba is installed (and to allow the
+#: full runs without numba, hours instead of seconds)
+NO_NUMBA_ENV = "NEUROADAPT_NO_NUMBA"
+
+try:  # optional accelerator
+    if os.environ.get(NO_NUMBA_ENV):
+        raise ImportError(f"disabled by {NO_NUMBA_ENV}")
     import numba as _numba
     HAVE_NUMBA = True
 except Exception:  # pragma: no cover - depends on the environment
     _numba = None
     HAVE_NUMBA = False
+
+
+def check_full_runs() -> None:
+    """Before the 220/366-minute runs: numba compiles the kernel, or the plain-Python path was asked for.
+
+    Without numba and without ``NEUROADAPT_NO_NUMBA`` set this raises :class:`~neuroadapt.repro.MissingExtra`
+    (``reproduce`` exits 2 naming ``pip install -e ".[fast]"``) before anything runs; with it set the runs
+    proceed in plain Python (about 8 min per 220-minute run) and say so on stderr.
+    """
+    if HAVE_NUMBA:
+        return
+    if os.environ.get(NO_NUMBA_ENV):
+        print(f"[annaswamy2001] {NO_NUMBA_ENV} is set: the full friction runs use the plain-Python kernel "
+              f"(about 8 min per 220-minute run, several hours in all)", file=sys.stderr, flush=True)
+        return
+    raise MissingExtra("numba", "fast", "the full friction runs (220 and 366 simulated minutes at 1 ms)",
+                       f"or set {NO_NUMBA_ENV}=1 to run them in plain Python, several hours")
 
 # parameter vector layout
 P_NAMES = ("F_C", "F_S", "F_v", "v_s", "sF_plant", "sF_ctrl", "omega_n", "zeta", "k", "eps", "G0", "G1", "G2",
