@@ -18,7 +18,6 @@ plain-Python kernel (hours); it never answers FULL ONLY.
 """
 from __future__ import annotations
 
-import json
 import math
 import os
 import time
@@ -28,7 +27,7 @@ import numpy as np
 import torch
 
 from neuroadapt.repro import Claim, verdict
-from neuroadapt.repro.support import log
+from neuroadapt.repro.support import figure, log, save_figure, write_json
 
 from . import friction_kernel as K
 
@@ -269,17 +268,13 @@ def _window_claims(R: Dict[str, Dict[str, dict]], T1: float, T3: float) -> List[
 
 
 def _figures(R, out_dir: str):
-    import matplotlib
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
     fig_dir = os.path.join(out_dir, "figures")
     os.makedirs(fig_dir, exist_ok=True)
     names = {"sim1": "fig9_5_sim1_minmax", "sim2": "fig9_6_sim2_linear", "sim3": "fig9_7_sim3_sqrt"}
     for sim, fname in names.items():
         for tag in SIGNS:
             r = R[sim][tag]
-            fig, ax = plt.subplots(3, 2, figsize=(10, 7), sharex="col")
+            fig, ax = figure(3, 2, figsize=(10, 7), sharex="col")
             for c in range(2):
                 rec = r["rec"][c]
                 if rec.shape[0] == 0:
@@ -292,8 +287,7 @@ def _figures(R, out_dir: str):
                 ax[2, c].set_xlabel("t (min)")
             fig.suptitle(f"{sim} ({tag} friction sign): first 6 min and final window")
             fig.tight_layout()
-            fig.savefig(os.path.join(fig_dir, f"{fname}_{tag}.png"), dpi=110)
-            plt.close(fig)
+            save_figure(fig, os.path.join(fig_dir, f"{fname}_{tag}.png"), dpi=110)
 
 
 def friction_claims(quick: bool, progress: bool, out_dir: Optional[str], timing: dict) -> List[Claim]:
@@ -343,8 +337,7 @@ def friction_claims(quick: bool, progress: bool, out_dir: Optional[str], timing:
         _figures(R, out_dir)
         summ = {sim: {tag: {"windows": r["windows"], "final_state": r["y"].tolist(), "lyap": r["lyap"]}
                       for tag, r in d.items()} for sim, d in R.items()}
-        with open(os.path.join(out_dir, "friction_full.json"), "w") as fh:
-            json.dump(summ, fh, indent=1, default=float)
+        write_json(os.path.join(out_dir, "friction_full.json"), summ)
     return C
 
 
@@ -464,7 +457,5 @@ def run(quick: bool = True, out_dir: Optional[str] = None, progress: bool = Fals
     claims.append(Claim("T", "wall time", "—", ", ".join(f"{k} {v:.1f}" for k, v in timing.items())
                         + f"; numba {'on' if K.HAVE_NUMBA else 'off'}", "INFO"))
     if out_dir:
-        os.makedirs(out_dir, exist_ok=True)
-        with open(os.path.join(out_dir, "claims.json"), "w") as fh:
-            json.dump([c.__dict__ for c in claims], fh, indent=1)
+        write_json(os.path.join(out_dir, "claims.json"), [c.__dict__ for c in claims])
     return claims

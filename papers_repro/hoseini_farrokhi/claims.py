@@ -14,7 +14,6 @@ interval; the mode is decayed within a few steps).
 """
 from __future__ import annotations
 
-import json
 import os
 import time
 from typing import List, Optional
@@ -28,6 +27,8 @@ from neuroadapt.observers import TappedDelayLine
 from neuroadapt.plants.flexible_link import FlexibleLink, design_model
 from neuroadapt.plants.tora import TORA, tora_design_model
 from neuroadapt.repro import Claim, verdict
+from neuroadapt.repro import support
+from neuroadapt.repro.support import figure, save_figure, write_json
 from neuroadapt.sim.loop import ClosedLoop
 
 from .blocks import TORABacksteppingStandIn
@@ -227,11 +228,6 @@ def protocol_summary(pr: dict) -> dict:
 
 # ---------------------------------------------------------------------------- figures
 def _figures(out_dir, flex, xi, tora=None):
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
     plant, ctrl, res, cases = flex
     tr = res.trajectory
     t = tr.t
@@ -242,7 +238,7 @@ def _figures(out_dir, flex, xi, tora=None):
     lab = ["z1", "z2", "eta1", "eta2"]
 
     def states_fig(i_lqr, i_nn, title, fn):
-        fig, ax = plt.subplots(5, 1, figsize=(7, 9), sharex=True)
+        fig, ax = figure(5, 1, figsize=(7, 9), sharex=True)
         for k in range(4):
             ax[k].plot(t, xi[:, i_lqr, k], ":", label="LQR + observer")
             ax[k].plot(t, xi[:, i_nn, k], "-", label="proposed")
@@ -257,8 +253,7 @@ def _figures(out_dir, flex, xi, tora=None):
         ax[0].legend()
         ax[0].set_title(title)
         fig.tight_layout()
-        fig.savefig(os.path.join(out_dir, fn), dpi=90)
-        plt.close(fig)
+        save_figure(fig, os.path.join(out_dir, fn), dpi=90)
 
     states_fig(names.index("nominal LQR+obs"), names.index("nominal proposed"), "Fig. 3: flexible link, nominal",
                "fig3_flexible_link_nominal.png")
@@ -269,7 +264,7 @@ def _figures(out_dir, flex, xi, tora=None):
     x = tr["plant.x"][:, i]
     D = delta_matched(plant_member(plant, i), x, tr["u"][:, i, 0], A, b)
     De = delta_eta(plant_member(plant, i), x, A)
-    fig, ax = plt.subplots(2, 2, figsize=(10, 7))
+    fig, ax = figure(2, 2, figsize=(10, 7))
     ax[0, 0].plot(t, D, label="Delta")
     ax[0, 0].plot(t, tr["u_ad"][:, i, 0] + tr["u_R"][:, i, 0], "--", label="u_ad + u_R")
     ax[0, 0].set_title("(a) matched uncertainty (nominal run)")
@@ -291,14 +286,13 @@ def _figures(out_dir, flex, xi, tora=None):
     ax[1, 1].set_title("(d) adaptive quantities")
     fig.suptitle("Fig. 5: flexible link (the 20 % runs diverge; nominal run shown)")
     fig.tight_layout()
-    fig.savefig(os.path.join(out_dir, "fig5_flexible_link_adaptation.png"), dpi=90)
-    plt.close(fig)
+    save_figure(fig, os.path.join(out_dir, "fig5_flexible_link_adaptation.png"), dpi=90)
     if tora is not None:
         ctrl_t, r_nn, r_bs = tora
         t2 = r_nn.trajectory.t
         xn = r_nn.trajectory["plant.x"]
         xb = r_bs.trajectory["plant.x"]
-        fig, ax = plt.subplots(3, 1, figsize=(7, 7), sharex=True)
+        fig, ax = figure(3, 1, figsize=(7, 7), sharex=True)
         for k, (j, nm) in enumerate([(0, "x (m)"), (2, "theta (rad)")]):
             ax[k].plot(t2, xb[:, 0, j], ":", label="backstepping stand-in (not Karagiannis et al.)")
             ax[k].plot(t2, xn[:, 0, j], "-.", label="LQR + observer")
@@ -312,14 +306,13 @@ def _figures(out_dir, flex, xi, tora=None):
         ax[0].legend(fontsize=7)
         ax[0].set_title("Fig. 7: TORA")
         fig.tight_layout()
-        fig.savefig(os.path.join(out_dir, "fig7_tora.png"), dpi=90)
-        plt.close(fig)
+        save_figure(fig, os.path.join(out_dir, "fig7_tora.png"), dpi=90)
         tp = TORA()
         A, b, c = tora_design_model()
         xi_t = tp.to_normal(torch.as_tensor(xn[:, 1])).numpy()
         dz2 = tp.f(torch.zeros(()), torch.as_tensor(xn[:, 1]), torch.as_tensor(r_nn.trajectory["u"][:, 1])).numpy()[:, 3]
         D = (dz2 - xi_t @ A[1]) / b[1] - r_nn.trajectory["u"][:, 1, 0]
-        fig, ax = plt.subplots(3, 1, figsize=(7, 7), sharex=True)
+        fig, ax = figure(3, 1, figsize=(7, 7), sharex=True)
         ax[0].plot(t2, D, label="Delta")
         ax[0].plot(t2, r_nn.trajectory["u_ad"][:, 1, 0] + r_nn.trajectory["u_R"][:, 1, 0], "--", label="u_ad + u_R")
         ax[0].legend()
@@ -333,8 +326,7 @@ def _figures(out_dir, flex, xi, tora=None):
         ax[2].set_title("(c) estimation errors")
         ax[2].set_xlabel("t (s)")
         fig.tight_layout()
-        fig.savefig(os.path.join(out_dir, "fig8_tora_adaptation.png"), dpi=90)
-        plt.close(fig)
+        save_figure(fig, os.path.join(out_dir, "fig8_tora_adaptation.png"), dpi=90)
 
 
 def plant_member(plant, i):
@@ -347,7 +339,9 @@ def plant_member(plant, i):
 # ---------------------------------------------------------------------------- claims
 def run(quick: bool = True, out_dir: Optional[str] = None, progress: bool = False) -> List[Claim]:
     tic = time.perf_counter()
-    log = (lambda *a: print("[hoseini_farrokhi]", *a, flush=True)) if progress else (lambda *a: None)
+    def log(*parts) -> None:
+        support.log("hoseini_farrokhi", progress, " ".join(str(p) for p in parts))
+
 
     class _Claims(list):
         def append(self, c):  # log each claim as soon as it is judged (long full-mode runs)
@@ -526,8 +520,8 @@ def run(quick: bool = True, out_dir: Optional[str] = None, progress: bool = Fals
             _figures(out_dir, (plant, ctrl, res, FLEX_CASES), xi, tora)
         except Exception as exc:  # figures are a by-product; never lose the claims
             log("figures failed:", exc)
-        with open(os.path.join(out_dir, "results.json"), "w") as fh:
-            json.dump({"mode": "quick" if quick else "full", "wall_s": wall, "flexible_link": fl, "part2_seed_B": p2,
-                       "claims": [c_.__dict__ for c_ in claims]}, fh, indent=1, default=str)
+        write_json(os.path.join(out_dir, "results.json"),
+                   {"mode": "quick" if quick else "full", "wall_s": wall, "flexible_link": fl, "part2_seed_B": p2,
+                    "claims": [c_.__dict__ for c_ in claims]})
     log(f"wall time {wall:.1f} s")
     return list(claims)

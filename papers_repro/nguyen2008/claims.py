@@ -23,7 +23,6 @@ can (the rest is FULL ONLY); every step size and horizon is in the results and R
 """
 from __future__ import annotations
 
-import json
 import math
 import os
 import time
@@ -32,6 +31,7 @@ from typing import Dict, List, Optional
 import numpy as np
 
 from neuroadapt.repro import Claim, verdict
+from neuroadapt.repro.support import write_json
 
 from . import e1 as _e1
 from . import experiments as X
@@ -445,10 +445,7 @@ def write_outputs(R, claims, out_dir: str, progress: bool = False) -> None:
         f.write(tables_markdown(R))
     os.replace(os.path.join(out_dir, "tables.md.tmp"), os.path.join(out_dir, "tables.md"))
     for name, obj in (("results.json", _jsonable(R)), ("claims.json", [c.__dict__ for c in claims])):
-        tmp = os.path.join(out_dir, name + ".tmp")
-        with open(tmp, "w") as f:
-            json.dump(obj, f, indent=1)
-        os.replace(tmp, os.path.join(out_dir, name))
+        write_json(os.path.join(out_dir, name), obj)
     e2r = R["e2"]
     labs = e2r["_traj"]["labels"]
     hf = [r for r in sorted(e2r["rows"], key=lambda r: r["Gamma"]) if r["law"] == "MRAC" and max(r["HFfrac_u"]) >= HF_LEVEL]

@@ -1,33 +1,22 @@
-"""Figures of the Nguyen 2008 reproduction (matplotlib, Agg backend, PNG)."""
+"""Figures of the Nguyen 2008 reproduction (PNG, through :mod:`neuroadapt.repro.support`)."""
 from __future__ import annotations
 
-import os
 from typing import Dict, List
 
 import numpy as np
 
-
-def _plt():
-    import matplotlib
-
-    matplotlib.use("Agg", force=False)
-    import matplotlib.pyplot as plt
-
-    return plt
+from neuroadapt.repro.support import figure, save_figure
 
 
 def _save(fig, path):
-    tmp = path + ".tmp.png"
-    fig.savefig(tmp, dpi=110, bbox_inches="tight")
-    os.replace(tmp, path)
+    save_figure(fig, path, dpi=110, bbox_inches="tight")
 
 
 def e2_rates(e2res: dict, labels: List[str], path: str, title: str) -> None:
     """Figs. 6–9 layout: p, q, r (rad/s) of the aircraft vs the reference model, one column per case."""
-    plt = _plt()
     tr = e2res["_traj"]
     idx = [tr["labels"].index(l) for l in labels if l in tr["labels"]]
-    fig, ax = plt.subplots(3, len(idx), figsize=(3.6 * len(idx), 6.4), sharex=True, squeeze=False)
+    fig, ax = figure(3, len(idx), figsize=(3.6 * len(idx), 6.4), sharex=True, squeeze=False)
     t = tr["t"]
     for c, b in enumerate(idx):
         x = tr["x"][:, b]
@@ -49,15 +38,13 @@ def e2_rates(e2res: dict, labels: List[str], path: str, title: str) -> None:
         ax[2, c].set_xlabel("t, s")
     fig.suptitle(title, fontsize=10)
     _save(fig, path)
-    plt.close(fig)
 
 
 def e2_delay(tdm: dict, path: str) -> None:
     """Fig. 12 layout: pitch rate with the plant-input delay just below and just above the margin (div)."""
-    plt = _plt()
     fig12 = tdm["_traj"]
     names = [k for k in fig12 if fig12[k]]
-    fig, ax = plt.subplots(len(names), 1, figsize=(7.5, 2.3 * len(names)), sharex=True, squeeze=False)
+    fig, ax = figure(len(names), 1, figsize=(7.5, 2.3 * len(names)), sharex=True, squeeze=False)
     for i, nm in enumerate(names):
         a = ax[i, 0]
         for tag, style in (("stable", "-"), ("unstable", "-")):
@@ -73,14 +60,12 @@ def e2_delay(tdm: dict, path: str) -> None:
         a.grid(alpha=0.3)
     ax[-1, 0].set_xlabel("t, s")
     _save(fig, path)
-    plt.close(fig)
 
 
 def margins(lin: dict, path: str) -> None:
     """Figs. 10–11 layout: PM and TDM of h(s) (eq. 113) and L(s) (§5.2) vs γ, pitch axis."""
-    plt = _plt()
     G = np.asarray(lin["gammas"])
-    fig, ax = plt.subplots(2, 2, figsize=(10, 7), sharex=True)
+    fig, ax = figure(2, 2, figsize=(10, 7), sharex=True)
     for i, nu in enumerate(lin["nus"]):
         for c, which in enumerate(("h", "L")):
             ax[0, c].semilogx(G, lin[f"pm_{which}"][i], label=f"ν = {nu:g}")
@@ -96,13 +81,11 @@ def margins(lin: dict, path: str) -> None:
             ax[r, c].grid(alpha=0.3, which="both")
     ax[0, 0].legend(fontsize=7)
     _save(fig, path)
-    plt.close(fig)
 
 
 def e1_tdm(tdm: dict, path: str) -> None:
     """TDM vs Γ on E1 for several ν (div and osc bisection) with the Γ → ∞ limit τ* and the frozen linearisation."""
-    plt = _plt()
-    fig, ax = plt.subplots(1, 1, figsize=(7.5, 5))
+    fig, ax = figure(1, 1, figsize=(7.5, 5))
     rows = tdm["coarse"]["rows"] + (tdm["fine"]["rows"] if "fine" in tdm else [])
     cur = tdm["lin_curves"]
     G = np.asarray(cur["gammas"])
@@ -136,15 +119,13 @@ def e1_tdm(tdm: dict, path: str) -> None:
     ax.legend(fontsize=6, ncol=2)
     ax.grid(alpha=0.3, which="both")
     _save(fig, path)
-    plt.close(fig)
 
 
 def e1_responses(tab: dict, labels: List[str], path: str) -> None:
     """E1 time histories: x vs x_m and θ for selected members."""
-    plt = _plt()
     tr = tab["_traj"]
     idx = [tr["labels"].index(l) for l in labels if l in tr["labels"]]
-    fig, ax = plt.subplots(2, len(idx), figsize=(3.3 * len(idx), 5), sharex=True, squeeze=False)
+    fig, ax = figure(2, len(idx), figsize=(3.3 * len(idx), 5), sharex=True, squeeze=False)
     for c, b in enumerate(idx):
         ax[0, c].plot(tr["t"], tr["x"][:, b], lw=0.8, label="x")
         ax[0, c].plot(tr["t"], tr["x_m"][:, b], "k--", lw=0.8, label="x_m")
@@ -159,13 +140,11 @@ def e1_responses(tab: dict, labels: List[str], path: str) -> None:
     ax[1, 0].set_ylabel("θ (θ* = 2)")
     ax[0, 0].legend(fontsize=7)
     _save(fig, path)
-    plt.close(fig)
 
 
 def e1_dt(sweep: dict, path: str) -> None:
     """max |θ| of MRAC vs Γ for several steps dt (sampling-induced blow-up, claim 8)."""
-    plt = _plt()
-    fig, ax = plt.subplots(1, 1, figsize=(6, 4))
+    fig, ax = figure(1, 1, figsize=(6, 4))
     for run in sweep["runs"]:
         ax.loglog(sweep["gammas"], run["theta_max"], "o-", ms=4, label=f"dt = {run['dt']:g} s")
     ax.axhline(10.0, color="k", ls=":", lw=0.8, label="5θ* (blow-up threshold)")
@@ -175,4 +154,3 @@ def e1_dt(sweep: dict, path: str) -> None:
     ax.legend(fontsize=7)
     ax.grid(alpha=0.3, which="both")
     _save(fig, path)
-    plt.close(fig)

@@ -31,6 +31,7 @@ from neuroadapt.plants.mimo_examples import MimoToy, SisoNormalForm
 from neuroadapt.plants.two_link_robot import TwoLinkRobot
 from neuroadapt.reference.analytic import AnalyticSines
 from neuroadapt.repro import Claim, verdict
+from neuroadapt.repro.support import figure, save_figure, write_json
 from neuroadapt.sim.loop import ClosedLoop
 
 DT = 5e-3
@@ -245,13 +246,8 @@ def lyapunov_f3(res, j: int, Theta_star: Tensor, beta: float = 1.2, q: float = 2
 # ---------------------------------------------------------------------------- figures
 def _figure(path: str, title: str, cases: Dict[str, object], channel: str = "joint") -> str:
     """|e| per channel (log), u per channel and ‖Θ‖ for each case ``name -> (SimResult, member)``."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
     p = next(iter(cases.values()))[0].trajectory["e"].shape[-1]
-    fig, ax = plt.subplots(3, p, figsize=(5.5 * p, 9), sharex=True, squeeze=False)
+    fig, ax = figure(3, p, figsize=(5.5 * p, 9), sharex=True, squeeze=False)
     for name, (res, j) in cases.items():
         tr = res.trajectory
         for k in range(p):
@@ -279,8 +275,7 @@ def _figure(path: str, title: str, cases: Dict[str, object], channel: str = "joi
         ax[-1, k].set_xlabel("t (s)")
     fig.suptitle(title)
     fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
+    save_figure(fig, path, dpi=110)
     return path
 
 
@@ -469,11 +464,8 @@ def _run(quick, out_dir, progress):
                             f"MLP(25 tanh, outer layer) {_fmt(cmp['mlp']['rms_35_40'])}", "INFO"))
     results["wall_s"] = time.perf_counter() - tic0
     if out_dir:
-        import json
-
         os.makedirs(out_dir, exist_ok=True)
         if figs:
             results["figures"] = _figures(out_dir, figs)
-        with open(os.path.join(out_dir, f"results_{results['mode']}.json"), "w") as fh:
-            json.dump(results, fh, indent=2, default=float)
+        write_json(os.path.join(out_dir, f"results_{results['mode']}.json"), results, indent=2)
     return claims

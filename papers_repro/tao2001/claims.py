@@ -45,7 +45,8 @@ from neuroadapt.actuators import (AdaptiveDeadZoneInverse, DeadZone, dead_zone_i
 from neuroadapt.controllers.backstepping import SineWithDerivatives
 from neuroadapt.controllers.tao_backstepping import f_s
 from neuroadapt.repro import Claim, verdict
-from neuroadapt.repro.support import log
+from neuroadapt.repro.support import figure as new_figure
+from neuroadapt.repro.support import log, save_figure, write_json
 from neuroadapt.sim import ClosedLoop
 
 from .blocks import LyapunovMonitor, TaoExample, TaoExampleBackstepping
@@ -419,11 +420,7 @@ def _write(out_dir: Optional[str], name: str, obj) -> None:
     if not out_dir:
         return
     d = os.path.join(out_dir, "results")
-    os.makedirs(d, exist_ok=True)
-    tmp = os.path.join(d, name + ".tmp")
-    with open(tmp, "w") as fh:
-        json.dump(obj, fh, indent=1, default=str)
-    os.replace(tmp, os.path.join(d, name))
+    write_json(os.path.join(d, name), obj)
 
 
 def run(quick: bool = False, out_dir: Optional[str] = None, progress: bool = False) -> List[Claim]:
@@ -756,17 +753,11 @@ def run_wing_rock(T: Optional[float] = None, dt: Optional[float] = None, configs
 
 
 # ------------------------------------------------------------------------------ figures
-def figure(res, labels, path: str, title: str) -> Optional[str]:
+def figure(res, labels, path: str, title: str) -> str:
     """Tracking error, control ``v`` and ``u``, inverse and plant-parameter estimates (one line per member)."""
-    try:
-        import matplotlib
-        matplotlib.use("Agg")
-        import matplotlib.pyplot as plt
-    except Exception:  # pragma: no cover - matplotlib missing
-        return None
     tr = res.trajectory
     t = tr.t
-    fig, ax = plt.subplots(2, 2, figsize=(11, 7))
+    fig, ax = new_figure(2, 2, figsize=(11, 7))
     for b, lab in enumerate(labels):
         ax[0, 0].semilogy(t, np.abs(tr["e"][:, b, 0]) + 1e-16, lw=0.8, label=lab)
         ax[0, 1].plot(t, tr["v"][:, b, 0], lw=0.6, label=f"v ({lab})")
@@ -787,6 +778,5 @@ def figure(res, labels, path: str, title: str) -> Optional[str]:
     fig.suptitle(title)
     fig.tight_layout()
     os.makedirs(os.path.dirname(path), exist_ok=True)
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
+    save_figure(fig, path, dpi=110)
     return path

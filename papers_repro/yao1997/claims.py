@@ -18,7 +18,6 @@ minus the tracked trajectory, which is the output of the filter (33)); nothing i
 """
 from __future__ import annotations
 
-import json
 import math
 import os
 import time
@@ -30,7 +29,7 @@ import torch
 from neuroadapt.controllers.backstepping import KAPPA, BacksteppingARC, SineWithDerivatives
 from neuroadapt.estimators import SmoothBoxProjection
 from neuroadapt.repro import Claim, verdict
-from neuroadapt.repro.support import log
+from neuroadapt.repro.support import figure, log, save_figure, write_json
 from neuroadapt.sim import ClosedLoop
 
 from .blocks import YaoTomizukaExample
@@ -303,11 +302,6 @@ def judge(met: Dict[str, dict], quick: bool, extra: Optional[dict] = None) -> Li
 # ------------------------------------------------------------------------------------------ figures
 def figures(run: Dict[str, np.ndarray], members: List[dict], out_dir: str) -> List[str]:
     """The analogs of the paper's Figs. 1–9 (PNG) under ``out_dir/figures``."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
     fdir = os.path.join(out_dir, "figures")
     os.makedirs(fdir, exist_ok=True)
     idx = _index(members)
@@ -318,7 +312,7 @@ def figures(run: Dict[str, np.ndarray], members: List[dict], out_dir: str) -> Li
         tag = f"{d:g}".replace(".", "p")
         fig_no = 3 * ci + 1
         # z1
-        fig, ax = plt.subplots(figsize=(6.4, 3.6))
+        fig, ax = figure(figsize=(6.4, 3.6))
         for c in MODES:
             ax.plot(t, run["z1"][:, idx[f"{c}, d={d:g}"]], label=c, lw=1.0, **styles[c])
         ax.set_xlabel("t (s)")
@@ -328,11 +322,10 @@ def figures(run: Dict[str, np.ndarray], members: List[dict], out_dir: str) -> Li
         ax.grid(alpha=0.3)
         p = os.path.join(fdir, f"fig{fig_no}_z1_d{tag}.png")
         fig.tight_layout()
-        fig.savefig(p, dpi=110)
-        plt.close(fig)
+        save_figure(fig, p, dpi=110)
         paths.append(p)
         # estimates
-        fig, axs = plt.subplots(1, 2, figsize=(9.6, 3.6))
+        fig, axs = figure(1, 2, figsize=(9.6, 3.6))
         for c, col in (("ARC", "C0"), ("AC", "C2")):
             b = idx[f"{c}, d={d:g}"]
             for j, ls in ((0, "-"), (1, "--")):
@@ -349,11 +342,10 @@ def figures(run: Dict[str, np.ndarray], members: List[dict], out_dir: str) -> Li
         fig.suptitle(f"Fig. {fig_no + 1} analog: estimates, d1 = d2 = {d:g} (true θ dotted)")
         p = os.path.join(fdir, f"fig{fig_no + 1}_estimates_d{tag}.png")
         fig.tight_layout()
-        fig.savefig(p, dpi=110)
-        plt.close(fig)
+        save_figure(fig, p, dpi=110)
         paths.append(p)
         # control input
-        fig, ax = plt.subplots(figsize=(6.4, 3.6))
+        fig, ax = figure(figsize=(6.4, 3.6))
         shown = ("ARC", "DRC") if d == 2.0 else MODES
         sel = t <= 0.8 + 1e-12 if d == 0.0 else slice(None)
         for c in shown:
@@ -368,8 +360,7 @@ def figures(run: Dict[str, np.ndarray], members: List[dict], out_dir: str) -> Li
         ax.grid(alpha=0.3)
         p = os.path.join(fdir, f"fig{fig_no + 2}_u_d{tag}.png")
         fig.tight_layout()
-        fig.savefig(p, dpi=110)
-        plt.close(fig)
+        save_figure(fig, p, dpi=110)
         paths.append(p)
     return paths
 
@@ -478,8 +469,5 @@ def run(quick: bool = True, out_dir: Optional[str] = None, progress: bool = Fals
         figures(main, members, out_dir)
         rdir = os.path.join(out_dir, "results")
         os.makedirs(rdir, exist_ok=True)
-        tmp = os.path.join(rdir, f"yao1997_{results['mode']}.json.tmp")
-        with open(tmp, "w") as fh:
-            json.dump(results, fh, indent=1, default=float)
-        os.replace(tmp, os.path.join(rdir, f"yao1997_{results['mode']}.json"))
+        write_json(os.path.join(rdir, f"yao1997_{results['mode']}.json"), results)
     return claims
