@@ -9,11 +9,12 @@ from neuroadapt.approximators import FuzzyBasis, TakagiSugeno
 from neuroadapt.controllers.direct_adaptive_fuzzy import DirectAdaptiveFuzzy, check_p3, spooner_passino
 from neuroadapt.controllers.robot_baselines import ComputedTorque
 from neuroadapt.errors import BuildError, ConfigError
-from neuroadapt.plants.mimo_examples import MimoToy, NormalFormPlant, SisoNormalForm
+from neuroadapt.plants.mimo_examples import NormalFormPlant
 from neuroadapt.plants.two_link_robot import TwoLinkRobot
 from neuroadapt.reference.analytic import AnalyticSines
 from neuroadapt.sim.loop import ClosedLoop
 from papers_repro.ordonez2001 import claims as od
+from papers_repro.ordonez2001.blocks import MimoToy, SisoNormalForm
 
 D64 = torch.float64
 

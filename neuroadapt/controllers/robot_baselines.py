@@ -1,8 +1,11 @@
-"""Baselines for the two-link robot of ordonez_passino_mimo_fuzzy.md §3.3: joint PD and computed torque.
+"""Classical joint-space controllers of a robot arm: joint PD and computed torque.
 
-Both read the reference derivatives ``q_d, q̇_d, q̈_d`` from a command with ``derivatives(t, k)``
+Generic over any plant with ``split(X) -> (q, q̇)`` (computed torque also needs
+``inverse_dynamics(q, q̇, q̈)``), e.g. :class:`~neuroadapt.plants.two_link_robot.TwoLinkRobot`; the
+usual baselines of an adaptive robot controller.  Both read the reference derivatives
+``q_d, q̇_d, q̈_d`` from a command with ``derivatives(t, k)``
 (:class:`~neuroadapt.reference.analytic.AnalyticSines`) and write ``u`` and ``e = q − q_d``
-(framework convention; the sheet writes ``e = q_d − q``, so its ``U = 50 e + 15 ė`` is
+(framework convention; a source that writes ``e = q_d − q`` and ``U = 50 e + 15 ė`` means
 ``U = −50 e − 15 ė`` here).
 """
 from __future__ import annotations

@@ -6,13 +6,13 @@ from .aircraft import TransportRateModel
 from .base import MatchedUncertaintyPlant, Plant
 from .flexible_link import FlexibleLink
 from .library import DampedPendulum, LinearPlant, ScalarUncertain, StribeckMass, WingRock
-from .mimo_examples import MimoToy, NormalFormPlant, SisoNormalForm
+from .mimo_examples import NormalFormPlant
 from .nlp_plants import MagneticBearing, NLPPlant, SecondOrderNLPPlant, StirredTankReactor, StribeckMassSigned
 from .strict_feedback import SemiStrictFeedbackPlant
 from .tora import TORA
 from .two_link_robot import TwoLinkRobot
 
 __all__ = ["Plant", "MatchedUncertaintyPlant", "LinearPlant", "WingRock", "ScalarUncertain", "StribeckMass",
-           "DampedPendulum", "TransportRateModel", "FlexibleLink", "TORA", "NormalFormPlant", "SisoNormalForm",
-           "MimoToy", "TwoLinkRobot", "NLPPlant", "StribeckMassSigned", "StirredTankReactor", "MagneticBearing",
+           "DampedPendulum", "TransportRateModel", "FlexibleLink", "TORA", "NormalFormPlant",
+           "TwoLinkRobot", "NLPPlant", "StribeckMassSigned", "StirredTankReactor", "MagneticBearing",
            "SecondOrderNLPPlant", "SemiStrictFeedbackPlant"]

@@ -27,12 +27,13 @@ from neuroadapt.approximators import GaussianRBF, MLP, FuzzyBasis, TakagiSugeno
 from neuroadapt.controllers.direct_adaptive_fuzzy import (DirectAdaptiveFuzzy, FeedbackLinearization, ProductFeatures,
                                                           spooner_passino)
 from neuroadapt.controllers.robot_baselines import ComputedTorque, JointPD
-from neuroadapt.plants.mimo_examples import MimoToy, SisoNormalForm
 from neuroadapt.plants.two_link_robot import TwoLinkRobot
 from neuroadapt.reference.analytic import AnalyticSines
 from neuroadapt.repro import Claim, verdict
 from neuroadapt.repro.support import figure, save_figure, write_json
 from neuroadapt.sim.loop import ClosedLoop
+
+from .blocks import MimoToy, SisoNormalForm
 
 DT = 5e-3
 Tensor = torch.Tensor
