@@ -149,6 +149,19 @@ def test_config_file_matches_the_module_defaults():
         assert [type(a).__name__ for a in loop.actuators] == ["AdaptiveDeadZoneInverse", "DeadZone"]
 
 
+def test_module_constants_are_read_from_the_config_file(tmp_path):
+    with open(tao2001.CONFIG) as fh:
+        cfg = yaml.safe_load(fh)
+    cfg["controller"]["Gamma_s"] = 0.7
+    cfg["actuators"][1]["b_l"] = -0.25
+    cfg["sim"]["dt"] = 5e-4
+    path = tmp_path / "config.yaml"
+    path.write_text(yaml.safe_dump(cfg))
+    D = tao2001.example_settings(str(path))
+    assert D["Gamma_s"] == 0.7 and D["dead_zone"]["b_l"] == -0.25 and D["dt"] == 5e-4
+    assert all(tao2001.DEFAULTS[k] == v for k, v in tao2001.example_settings().items())
+
+
 def test_adaptive_inverse_lowers_the_wing_rock_mrac_tracking_error_behind_a_dead_zone():
     out = tao2001.run_wing_rock(T=10.0, dt=2e-3, configs=("dead zone, no inverse", "dead zone, adaptive inverse",
                                                          "dead zone, exact inverse"))

@@ -68,6 +68,19 @@ def test_config_file_matches_the_module_defaults():
     assert s["dt_series"] == D["dt_series"]
 
 
+def test_module_constants_are_read_from_the_config_file(tmp_path):
+    with open(yao1997.CONFIG) as fh:
+        cfg = yaml.safe_load(fh)
+    cfg["controller"]["Gamma"] = [1.0, 2.0]
+    cfg["plant"]["d_cases"] = [0.5]
+    cfg["controller"]["projection"]["theta_min"] = [-9.0, -8.0]
+    path = tmp_path / "config.yaml"
+    path.write_text(yaml.safe_dump(cfg))
+    D = yao1997.example_settings(str(path))
+    assert D["Gamma"] == [1.0, 2.0] and D["d_cases"] == [0.5] and D["theta_min"] == [-9.0, -8.0]
+    assert yao1997.example_settings() == yao1997.DEFAULTS
+
+
 @pytest.mark.parametrize("tag,d", [("0", 0.0), ("0p02", 0.02), ("2", 2.0)])
 def test_runnable_configs_build_the_batched_three_controller_loop(tag, d):
     """papers_repro/yao1997/d*.yaml run with ``neuroadapt run``: the same numbers as the module, one

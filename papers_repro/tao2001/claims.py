@@ -39,6 +39,7 @@ from typing import Dict, List, Optional
 
 import numpy as np
 import torch
+import yaml
 
 from neuroadapt.actuators import (AdaptiveDeadZoneInverse, DeadZone, dead_zone_inverse, inverse_error,
                                   inverse_error_bound)
@@ -51,21 +52,27 @@ from neuroadapt.sim import ClosedLoop
 
 from .blocks import LyapunovMonitor, TaoExample, TaoExampleBackstepping
 
-#: the proposed example of sheet §3 (the same numbers as papers_repro/tao2001/config.yaml)
+#: the experiment file of the proposed example of sheet §3 (``neuroadapt run`` runs it)
+CONFIG = os.path.join(os.path.dirname(os.path.abspath(__file__)), "config.yaml")
+
+
+def example_settings(path: str = CONFIG) -> dict:
+    """The example's constants as the experiments name them, read from the experiment file ``path``."""
+    with open(path) as fh:
+        cfg = yaml.safe_load(fh)
+    p, c, s = cfg["plant"], cfg["controller"], cfg["sim"]
+    inv, dz = cfg["actuators"]
+    return {"theta_s": p["theta"], "x0": p["x0"],
+            "dead_zone": {k: dz[k] for k in ("m_r", "b_r", "m_l", "b_l")},
+            "c": c["c"], "Gamma_s": c["Gamma_s"], "M_s": c["M_s"], "f0": c["f0"], "sigma0": c["sigma0"],
+            "theta_s0": c["theta0"],
+            "Gamma": inv["Gamma"], "theta_a": inv["theta_a"], "theta_b": inv["theta_b"], "theta0": inv["theta0"],
+            "T": s["T"], "dt": s["dt"], "record_every": s["record_every"]}
+
+
+#: the example's constants (from :data:`CONFIG`) and the settings of the experiments around it
 DEFAULTS = {
-    "theta_s": [0.5, -1.0],
-    "dead_zone": {"m_r": 1.2, "b_r": 0.5, "m_l": 0.8, "b_l": -0.4},
-    "c": [2.0, 2.0, 2.0],
-    "Gamma_s": 0.2,
-    "M_s": 2.0, "f0": 1.0, "sigma0": 1.0,
-    "Gamma": 5.0,
-    "theta_a": [0.5, 0.0, 0.5, -1.5],
-    "theta_b": [2.0, 1.5, 2.0, 0.0],
-    "theta0": [1.0, 0.2, 1.0, -0.1],
-    "theta_s0": [0.0, 0.0],
-    "x0": [0.0, 0.0, 0.0],
-    "T": 60.0, "dt": 1e-3,
-    "record_every": 10,
+    **example_settings(),
     "Gamma_sweep": [1.0, 20.0],
     "stress": {"Gamma_s": 1.0, "x0": [0.5, 0.0, 0.0], "T": 30.0},
     "sweep": {"Gamma_s": [0.2, 1.0], "c": [1.0, 2.0, 4.0], "x1_0": [0.0, 0.5], "T": 30.0, "dt": 2e-3},

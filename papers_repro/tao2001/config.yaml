@@ -1,6 +1,6 @@
 # Tao (2001), §10.8: the proposed example of tao_deadzone_inverse.md §3 (the source's example could
 # not be located), adaptive-inverse configuration.  `neuroadapt run papers_repro/tao2001/config.yaml`
-# runs it; papers_repro.tao2001.claims.DEFAULTS holds the same numbers (tests/test_tao2001.py checks it)
+# runs it; the reproduction reads its constants from this file (papers_repro.tao2001.claims.DEFAULTS)
 # and runs the four configurations (adaptive / none / fixed / exact inverse) as one batch.
 # Error convention: e = z1 = x1 - r (plant minus reference), as in the chapter; nothing is mapped.
 name: tao2001_adaptive_inverse

@@ -25,6 +25,7 @@ from typing import Dict, List, Optional
 
 import numpy as np
 import torch
+import yaml
 
 from neuroadapt.controllers.backstepping import KAPPA, BacksteppingARC, SineWithDerivatives
 from neuroadapt.estimators import SmoothBoxProjection
@@ -35,29 +36,25 @@ from neuroadapt.sim import ClosedLoop
 from .blocks import YaoTomizukaExample
 
 #: the example of sheet §5.2 (the same numbers as papers_repro/yao1997/config.yaml)
-DEFAULTS = {
-    "theta": [-2.0, -3.0],
-    "theta_min": [-3.0, -4.0],
-    "theta_max": [0.0, 0.0],
-    "eps_theta": [1.0, 1.0],
-    "delta_bound": [2.0, 2.0],
-    "r1": 2.0,
-    "r2": 3.0,
-    "k": [5.0, 5.0],
-    "eps": [0.5, 1.0],
-    "w": [1.0, 0.5],
-    "Gamma": [500000.0, 150000.0],
-    "beta": [80.0, 1600.0],
-    "theta0": [0.0, 0.0],
-    "x0": [0.0, 0.0],
-    "yd_amplitude": 0.1,
-    "yd_omega": 0.5 * math.pi,
-    "T": 4.0,
-    "d_cases": [0.0, 0.02, 2.0],
-    "dt_quick": 2e-3,
-    "dt_full": 1e-4,
-    "dt_series": [2e-3, 1e-3, 5e-4, 1e-4],
-}
+#: the paper's example as an experiment file (the plant, y_d, the controller and the steps)
+CONFIG = os.path.join(os.path.dirname(os.path.abspath(__file__)), "config.yaml")
+
+
+def example_settings(path: str = CONFIG) -> dict:
+    """The example's constants as the experiments name them, read from the experiment file ``path``."""
+    with open(path) as fh:
+        cfg = yaml.safe_load(fh)
+    p, r, c, s = cfg["plant"], cfg["reference"], cfg["controller"], cfg["sim"]
+    proj = c["projection"]
+    return {"theta": p["theta"], "theta_min": proj["theta_min"], "theta_max": proj["theta_max"],
+            "eps_theta": proj["eps"], "delta_bound": c["delta_bound"], "r1": p["r1"], "r2": p["r2"],
+            "k": c["k"], "eps": c["eps"], "w": c["w"], "Gamma": c["Gamma"], "beta": c["beta"],
+            "theta0": c["theta0"], "x0": p["x0"], "yd_amplitude": r["amplitude"], "yd_omega": r["omega"],
+            "T": s["T"], "d_cases": p["d_cases"], "dt_quick": s["dt_quick"], "dt_full": s["dt_full"],
+            "dt_series": s["dt_series"]}
+
+
+DEFAULTS = example_settings()
 
 MODES = ("ARC", "DRC", "AC")
 #: guaranteed bound of Theorem 1(a) for the example: κ ε_V / (2 k_V)

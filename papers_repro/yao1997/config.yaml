@@ -1,5 +1,5 @@
 # Yao & Tomizuka (1997), the n = 2 example of sheet §5.2 (yao_tomizuka_arc.md).
-# papers_repro.yao1997.claims.DEFAULTS holds the same numbers (tests/test_yao1997.py checks it).
+# The reproduction reads its constants from this file (papers_repro.yao1997.claims.DEFAULTS).
 # Error convention: e = x1 - x1d is the paper's z1 (plant minus tracked trajectory); nothing is mapped.
 plant:
   type: "papers_repro.yao1997.blocks:YaoTomizukaExample"   # registered as yao_tomizuka_example; x1' = x2 + th1 x1^2 + d1 sin(r1 x2);  x2' = u + th2 (x1^2+x2^2) sin^2 t + d2 cos(r2 x1 x2)
