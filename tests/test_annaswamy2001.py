@@ -181,6 +181,7 @@ def test_stribeck_plant_signs_and_controller_config_errors():
 
 # --------------------------------------------------------------------------- the reproduction (quick)
 
+@pytest.mark.slow  # a reproduction's quick run
 def test_reproduce_quick_exit_zero_json_shape_and_observer_verdicts():
     from neuroadapt.repro import reproduce
 

@@ -73,6 +73,7 @@ def test_eager_case_exercises_delay_zoh_and_divergence(eager_run):
     assert eager_run.trajectory.meta["delay_steps"] == [0, 2, 5]
 
 
+@pytest.mark.slow
 @needs_compiler
 def test_compiled_matches_eager_with_delay_zoh_and_divergence(compiled_run, eager_run):
     assert compiled_run.info["compile_s"] > 0
@@ -80,6 +81,7 @@ def test_compiled_matches_eager_with_delay_zoh_and_divergence(compiled_run, eage
     assert_same_run(compiled_run, eager_run)
 
 
+@pytest.mark.slow
 @needs_compiler
 def test_compiled_is_reused_in_process_and_streams_to_npz(compiled_run, tmp_path):
     path = tmp_path / "run.npz"
@@ -112,6 +114,7 @@ class BranchyMRAC(na.MRAC):
         return out
 
 
+@pytest.mark.slow
 def test_value_dependent_branch_falls_back_to_eager_with_one_warning(monkeypatch, eager_run):
     monkeypatch.setattr(engine, "_WARNED", set())
     run = dict(RUN, T=0.05)
@@ -154,6 +157,7 @@ def test_pool_carry_is_reused_only_unchanged():
     assert c.pools_for(owner) is None
 
 
+@pytest.mark.slow
 def test_bench_quick_json_schema_and_agreement(capsys):
     from neuroadapt.cli import main
 
@@ -254,6 +258,7 @@ def _program(loop, batch):
     return captured["prog"], captured["carry"]
 
 
+@pytest.mark.slow
 @needs_compiler
 def test_member_blocks_on_two_threads_match_eager():
     """Blocks of 3 (+ 2 padding members) on two threads through the C interface == the eager run:

@@ -302,6 +302,7 @@ def test_tora_standin_virtual_derivatives_are_time_derivatives():
 
 
 # ------------------------------------------------------------------ reproduction
+@pytest.mark.slow  # a reproduction's quick run
 def test_reproduce_quick_exit_zero_and_json_shape():
     from neuroadapt.repro import reproduce
 

@@ -295,6 +295,7 @@ def test_phase_margin_of_h_tends_to_zero_for_mrac_and_ninety_degrees_for_nu_one(
 
 
 # ============================================================================ the reproduction
+@pytest.mark.slow  # a reproduction's quick run
 def test_reproduce_quick_exits_zero_and_prints_the_json_shape():
     buf = io.StringIO()
     code = reproduce("nguyen2008", quick=True, as_json=True, progress=False, stream=buf)

@@ -2,11 +2,14 @@
 import io
 import json
 
+import pytest
+
 from neuroadapt.repro import STATUSES, reproduce
 
 IDS = ["F1", "F2", "F3", "S1", "S2", "S3", "S4", "M1", "M2", "R1", "R2", "R3", "R4"]
 
 
+@pytest.mark.slow  # a reproduction's quick run
 def test_quick_reproduction_exits_zero_with_every_sheet_claim_in_the_json():
     buf = io.StringIO()
     code = reproduce("ordonez2001", quick=True, as_json=True, progress=False, stream=buf)

@@ -183,6 +183,7 @@ def quick(tmp_path_factory):
     return code, buf.getvalue(), str(out), time.process_time() - tic
 
 
+@pytest.mark.slow  # a reproduction's quick run
 def test_quick_reproduction_exits_zero_with_the_json_contract(quick):
     code, text, out, cpu = quick
     assert code == 0, text

@@ -24,6 +24,7 @@ def quick(tmp_path_factory):
     return code, buf.getvalue(), str(out), time.process_time() - tic
 
 
+@pytest.mark.slow  # a reproduction's quick run
 def test_quick_reproduction_exits_zero_with_the_json_contract(quick):
     code, text, out, wall = quick
     assert code == 0, text
@@ -40,6 +41,7 @@ def test_quick_reproduction_exits_zero_with_the_json_contract(quick):
     assert wall < 90, f"quick mode took {wall:.1f} CPU s"
 
 
+@pytest.mark.slow  # a reproduction's quick run
 def test_quick_reproduction_writes_the_nine_figure_analogs_and_results(quick):
     code, text, out, wall = quick
     figs = sorted(os.listdir(os.path.join(out, "figures")))
