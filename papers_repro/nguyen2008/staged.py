@@ -17,11 +17,13 @@ import pickle
 import sys
 import time
 
-import torch
+sys.path.insert(0, os.path.join(os.path.dirname(os.path.abspath(__file__)), "..", ".."))  # this checkout's packages
 
-from neuroadapt.repro import format_table
-from papers_repro.nguyen2008 import claims as N
-from papers_repro.nguyen2008 import experiments as X
+import torch  # noqa: E402
+
+from neuroadapt.repro import format_table  # noqa: E402
+from papers_repro.nguyen2008 import claims as N  # noqa: E402
+from papers_repro.nguyen2008 import experiments as X  # noqa: E402
 
 STAGES = ("e1_table", "e1_sweep", "e1_tdm_coarse", "e1_tdm_fine", "e1_tdm_sheet", "e2", "e2_tdm")
 

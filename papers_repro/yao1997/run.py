@@ -9,7 +9,9 @@ import os
 import sys
 import time
 
-from neuroadapt.repro import reproduce
+sys.path.insert(0, os.path.join(os.path.dirname(os.path.abspath(__file__)), "..", ".."))  # this checkout's packages
+
+from neuroadapt.repro import reproduce  # noqa: E402
 
 if __name__ == "__main__":
     ap = argparse.ArgumentParser(description=__doc__)
