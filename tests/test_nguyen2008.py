@@ -131,6 +131,30 @@ def test_member_exact_update_matches_a_stiff_solver_and_explicit_members_use_the
     assert torch.allclose(r[3], full[3]) and torch.allclose(r[:3], torch.zeros_like(r[:3]))  # ...and fully explicit
 
 
+def test_member_exact_flags_are_checked_and_a_flagged_member_without_damping_stays_explicit():
+    A_c, b, P = pi_error_system([4.9, 3.5, 2.8], [12.25, 6.25, 4.0])
+    terms = lambda nu: [na.Gradient(), na.OptimalControlModification(nu)]  # noqa: E731
+    for bad in ([], [1, 0], [[True, False]], "yes"):
+        with pytest.raises(ConfigError, match="law.exact"):
+            na.AdaptiveLaw(1e4, terms(0.1), exact=bad)
+    with pytest.raises(ConfigError, match="law.exact.*3 flags"):
+        na.AdaptiveLaw(1e4, terms(torch.tensor([0.1, 0.2], dtype=F64)), exact=[True, True, False]).bind(
+            {"P": P, "B": b, "A_c": A_c}, {"e"}, 4, 3)
+    nu = torch.tensor([0.1, 0.0, 0.2], dtype=F64)  # member 1 flagged but undamped: explicit
+    law = na.AdaptiveLaw(1e6, terms(nu), exact=[True, True, False]).bind({"P": P, "B": b, "A_c": A_c}, {"e"}, 4, 3)
+    assert law.has_stiff and law.exact_mask().reshape(-1).tolist() == [1.0, 0.0, 0.0]
+    assert law.describe()["exact"] == [True, True, False]
+    g = torch.Generator().manual_seed(5)
+    Th, Phi, e = (torch.randn(3, 4, 3, generator=g, dtype=F64), torch.randn(3, 4, generator=g, dtype=F64),
+                  torch.randn(3, 6, generator=g, dtype=F64))
+    full, r = law.full_rate(Th, Phi, {"e": e}), law.rate(Th, Phi, {"e": e})
+    assert torch.equal(r[1:], full[1:]) and not torch.allclose(r[0], full[0])
+    new = law.exact_update(Th, Phi, {"e": e}, 1e-3)
+    assert torch.equal(new[1:], Th[1:]) and not torch.equal(new[0], Th[0])
+    plain = na.AdaptiveLaw(1e6, terms(nu), exact=[False, False, False]).bind({"P": P, "B": b, "A_c": A_c}, {"e"}, 4, 3)
+    assert not plain.has_stiff and torch.equal(plain.rate(Th, Phi, {"e": e}), full)
+
+
 def test_member_exact_update_decides_the_diagonal_fast_path_once_and_both_paths_agree():
     """The diagonal-N branch (decided in bind) equals the general matrix-exponential branch; a non-diagonal
     damping matrix takes the general branch and still matches a stiff solver."""
