@@ -111,6 +111,15 @@ def test_full_only_is_an_answer_of_quick_mode_only(extra_folder, capsys, quick, 
     assert json.loads(out.getvalue().strip().splitlines()[-1])["mode"] == ("quick" if quick else "full")
 
 
+def test_a_folder_without_run_is_exit_2_with_one_line(extra_folder, capsys):
+    (extra_folder / "fake_norun").mkdir()
+    (extra_folder / "fake_norun" / "__init__.py").write_text("RUN = None\n")
+    assert reproduce("fake_norun", quick=True, stream=io.StringIO()) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert err == ["neuroadapt reproduce: fake_norun: papers_repro.fake_norun has no function "
+                   "run(quick, out_dir, progress)"]
+
+
 def test_full_only_outranks_fail_in_full_mode(extra_folder):
     _paper_folder(extra_folder, "fake_mixed", statuses=("FAIL", "FULL ONLY"))
     assert reproduce("fake_mixed", quick=False, progress=False, stream=io.StringIO()) == 2

@@ -153,8 +153,12 @@ def reproduce(paper: str, quick: bool = False, as_json: bool = False, out_dir: O
         if exc.name == papers[paper]:
             return _fail(f"{paper}: its module {papers[paper]!r} is not installed")
         raise
+    run = getattr(mod, "run", None)
+    if not callable(run):
+        # (a package's run.py script imported as a submodule would shadow its run function)
+        return _fail(f"{paper}: {papers[paper]} has no function run(quick, out_dir, progress)")
     try:
-        claims = mod.run(quick=quick, out_dir=out_dir, progress=progress)
+        claims = run(quick=quick, out_dir=out_dir, progress=progress)
     except NeuroadaptError as exc:
         return _fail(f"{paper}: {exc}")
     print(f"{paper} ({'quick' if quick else 'full'} mode)", file=stream)
