@@ -111,7 +111,7 @@ def discover() -> Dict[str, str]:
             if info.ispkg and not info.name.startswith("_"):
                 found[info.name] = f"{SOURCE_PACKAGE}.{info.name}"
     for ep in importlib.metadata.entry_points(group=ENTRY_POINT_GROUP):
-        found.setdefault(ep.name, ep.value)
+        found.setdefault(ep.name, ep.module)  # "pkg.module" (an ":attr" part is ignored: the module has run)
     return found
 
 
