@@ -1,7 +1,7 @@
-"""Reproduction of Annaswamy et al. (2001), min–max adaptive control of nonlinearly parametrized systems: ``neuroadapt reproduce annaswamy2001``.
+"""Reproduction of Annaswamy et al. (2001), min–max adaptive control of nonlinearly parametrized systems.
 
-``run(quick, out_dir, progress) -> list[Claim]`` lives in :mod:`.claims`; ``run.py`` is the script,
-``REPORT.md`` the report.
+``neuroadapt reproduce annaswamy2001`` calls :func:`run` (``run(quick, out_dir, progress) -> list[Claim]``,
+in :mod:`.claims`); ``run.py`` is the script, ``REPORT.md`` the report.
 Importing the package registers the paper's blocks (:mod:`.blocks`) under their config names.
 """
 from . import blocks  # noqa: F401  (registers the blocks)

@@ -1,7 +1,7 @@
-"""Reproduction of Hoseini & Farrokhi, neuro-adaptive output feedback of non-minimum-phase systems: ``neuroadapt reproduce hoseini_farrokhi``.
+"""Reproduction of Hoseini & Farrokhi, neuro-adaptive output feedback of non-minimum-phase systems.
 
-``run(quick, out_dir, progress) -> list[Claim]`` lives in :mod:`.claims`; ``run.py`` is the script,
-``REPORT.md`` the report.
+``neuroadapt reproduce hoseini_farrokhi`` calls :func:`run` (``run(quick, out_dir, progress) -> list[Claim]``,
+in :mod:`.claims`); ``run.py`` is the script, ``REPORT.md`` the report.
 Importing the package registers the paper's blocks (:mod:`.blocks`) under their config names.
 """
 from . import blocks  # noqa: F401  (registers the blocks)

@@ -1,7 +1,7 @@
-"""Reproduction of Ordóñez & Passino (2001), MIMO direct adaptive fuzzy/neural control: ``neuroadapt reproduce ordonez2001``.
+"""Reproduction of Ordóñez & Passino (2001), MIMO direct adaptive fuzzy/neural control.
 
-``run(quick, out_dir, progress) -> list[Claim]`` lives in :mod:`.claims`; ``run.py`` is the script,
-``REPORT.md`` the report.
+``neuroadapt reproduce ordonez2001`` calls :func:`run` (``run(quick, out_dir, progress) -> list[Claim]``,
+in :mod:`.claims`); ``run.py`` is the script, ``REPORT.md`` the report.
 Importing the package registers the paper's blocks (:mod:`.blocks`) under their config names.
 """
 from . import blocks  # noqa: F401  (registers the blocks)
