@@ -15,7 +15,7 @@ import torch
 from neuroadapt._validate import as_tensor, nonneg, positive
 from neuroadapt.controllers.base import Controller
 from neuroadapt.errors import BuildError, ConfigError
-from neuroadapt.laws.minmax import dead_zone_error, lemma31, sat
+from neuroadapt.laws.minmax import dead_zone_error, lemma31, sat, vertex_minmax
 from neuroadapt.registry import register
 from neuroadapt.sim.block import StateDecl
 
@@ -289,8 +289,6 @@ class ReactorNLPController(Controller):
         return theta[..., 0] * self.h_r * torch.exp(-theta[..., 1] * s) * X1
 
     def output(self, t, s, sig):
-        from ..laws.minmax import vertex_minmax
-
         x = self.measurement(sig)
         T = x[:, 2]
         e_c = T - s["T_m"][:, 0]

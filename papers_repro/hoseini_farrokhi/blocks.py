@@ -21,9 +21,10 @@ from __future__ import annotations
 
 import torch
 
-from neuroadapt.errors import BuildError, ConfigError
-from neuroadapt.registry import register
 from neuroadapt.controllers.base import Controller
+from neuroadapt.errors import BuildError, ConfigError
+from neuroadapt.plants.tora import TORA
+from neuroadapt.registry import register
 
 Tensor = torch.Tensor
 
@@ -50,8 +51,6 @@ class TORABacksteppingStandIn(Controller):
         self.c, self.k1, self.k2 = float(c), float(k1), float(k2)
 
     def bind(self, loop):
-        from ..plants.tora import TORA
-
         if not isinstance(loop.plant, TORA):
             raise BuildError(f"controller (TORABacksteppingStandIn) is designed for the TORA plant, got "
                              f"{type(loop.plant).__name__}")
