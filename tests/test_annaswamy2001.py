@@ -109,6 +109,7 @@ def test_nlp_controller_laws_match_equations_term_by_term():
     assert torch.allclose(out2["u"], out["u"], atol=1e-9)
 
 
+@pytest.mark.slow  # over 10 s
 def test_nlp_controller_lyapunov_function_is_nonincreasing_in_closed_loop():
     plant, ctrl, ref = _toy()
     loop = ClosedLoop(plant, ctrl, reference=Sine(1.0, 0.5), ref_model=ref)

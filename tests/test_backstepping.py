@@ -419,6 +419,7 @@ def proj_in_set(proj, v):
     return proj.contains(v).all()
 
 
+@pytest.mark.slow  # over 10 s
 def test_batched_modes_equal_single_runs():
     loop, *_ = example(["ARC", "DRC", "AC"], d=torch.tensor([0.02, 0.02, 0.02]))
     res = loop.simulate(0.2, 2e-3, batch=3)

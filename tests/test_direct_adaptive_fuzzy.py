@@ -149,6 +149,7 @@ def _exact_mimo_setup(use_Us):
     return loop, -th.reshape(27, 2), Binv, q, eta
 
 
+@pytest.mark.slow  # over 10 s
 @pytest.mark.parametrize("use_Us", [False, True])
 def test_lyapunov_derivative_along_mimo_trajectory_obeys_the_sheet_bound(use_Us):
     """V = ½SᵀB⁻¹S + ½‖Θ−Θ*‖²/q: V̇ = −ηSᵀB⁻¹S without U_s, ≤ −ηSᵀB⁻¹S with it (sheet §2.5)."""
@@ -245,6 +246,7 @@ def test_robot_power_balance_dE_dt_equals_qdot_dot_u():
     assert torch.allclose(dE, (qd * u).sum(1), atol=1e-6)
 
 
+@pytest.mark.slow  # over 10 s
 def test_computed_torque_on_the_exact_model_tracks_to_integration_accuracy():
     """Closed loop ë + 6ė + 9e = 0 exactly: e(t) = (e0 + (ė0 + 3e0) t) e^{−3t}; RK4 error shrinks like dt⁴."""
     errs = []

@@ -153,6 +153,7 @@ def test_dead_zone_switches_adaptation_off_inside_e0():
             assert torch.equal(r[b], r0[b])
 
 
+@pytest.mark.slow  # over 10 s
 @pytest.mark.parametrize("proj", [na.NormBallProjection(0.5), na.BoxProjection(-0.3, 0.3)])
 def test_projection_keeps_theta_in_its_set_for_a_run_that_would_leave_it(proj):
     def run(projection):
@@ -197,6 +198,7 @@ def test_exact_update_matches_fine_explicit_integration_of_the_law():
     assert (exact - Th).abs().max().item() < 1e-9 * max(1.0, Th.abs().max().item())
 
 
+@pytest.mark.slow  # over 10 s
 def test_exact_update_is_stable_where_explicit_rk4_is_not():
     """Scalar E1 plant at Γ = 1e5, ν = 0.5, Δt = 1e-4: RK4 on OCM's damping diverges, the exact update does not
     (nguyen_ocm.md §2.5)."""
@@ -216,6 +218,7 @@ def test_exact_update_is_stable_where_explicit_rk4_is_not():
     assert abs(ok.trajectory["e"][-1, 0, 0] - (2 * (1 - np.exp(-t)) - 2 * t * np.exp(-t))) < 2e-3
 
 
+@pytest.mark.slow  # over 10 s
 def test_mrac_lyapunov_function_is_non_increasing_with_exact_regressor():
     """Wing rock, features = Δ's regressor, plain gradient law: V = eᵀPe + tr(Θ̃ᵀΓ⁻¹Θ̃) obeys
     dV/dt = −eᵀQe exactly (Q = I), so V is non-increasing, V(0) − V(T) = ∫ eᵀe dt, and e → 0."""
@@ -240,6 +243,7 @@ def test_mrac_lyapunov_function_is_non_increasing_with_exact_regressor():
     assert m["rms_error_final"][0] < 0.1 * first, (m["rms_error_final"][0], first)
 
 
+@pytest.mark.slow  # over 10 s
 def test_exact_mode_leaves_undamped_members_to_the_explicit_integrator():
     """Per-member ν = [0, 0.02] with exact=True: the ν = 0 member is standard MRAC integrated by RK4 (to rounding),
     and the OCM member agrees with explicit RK4 where RK4 is stable."""

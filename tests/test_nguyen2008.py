@@ -102,6 +102,7 @@ def test_pi_error_system_p_matches_eq104_and_eq106():
 
 
 # ============================================================================ member-wise exact update
+@pytest.mark.slow  # over 10 s
 def test_member_exact_update_matches_a_stiff_solver_and_explicit_members_use_the_full_rate():
     from scipy.integrate import solve_ivp
 
@@ -155,6 +156,7 @@ def test_member_exact_flags_are_checked_and_a_flagged_member_without_damping_sta
     assert not plain.has_stiff and torch.equal(plain.rate(Th, Phi, {"e": e}), full)
 
 
+@pytest.mark.slow  # over 10 s
 def test_member_exact_update_decides_the_diagonal_fast_path_once_and_both_paths_agree():
     """The diagonal-N branch (decided in bind) equals the general matrix-exponential branch; a non-diagonal
     damping matrix takes the general branch and still matches a stiff solver."""

@@ -99,6 +99,7 @@ def test_closed_form_partials_equal_the_torch_func_recursion(per_member):
         assert rel(ctrl.theta_rate(th, a0["tau"]), ctrl.theta_rate(th, a1["tau"])) < 1e-12
 
 
+@pytest.mark.slow  # over 10 s
 def test_closed_form_and_autodiff_loops_give_the_same_trajectory():
     res = {}
     for mode in ("autodiff", "closed_form"):
@@ -162,6 +163,7 @@ def test_module_constants_are_read_from_the_config_file(tmp_path):
     assert all(tao2001.DEFAULTS[k] == v for k, v in tao2001.example_settings().items())
 
 
+@pytest.mark.slow  # over 10 s
 def test_adaptive_inverse_lowers_the_wing_rock_mrac_tracking_error_behind_a_dead_zone():
     out = tao2001.run_wing_rock(T=10.0, dt=2e-3, configs=("dead zone, no inverse", "dead zone, adaptive inverse",
                                                          "dead zone, exact inverse"))
