@@ -40,7 +40,7 @@ class Plant(Block):
         if x0 is None:
             x0 = [0.0] * self.n_states
         x0 = as_tensor(x0, "plant.x0")
-        if x0.shape[-1] != self.n_states or x0.ndim not in (1, 2):
+        if x0.ndim not in (1, 2) or x0.shape[-1] != self.n_states:
             raise ConfigError("plant.x0", f"expected {self.n_states} entries (or a (B, {self.n_states}) array), "
                                           f"got shape {tuple(x0.shape)}")
         self.register_buffer("x0", x0)
@@ -54,12 +54,20 @@ class Plant(Block):
         """Measured output ``(B, q)``; the full state by default."""
         return x
 
+    def measure(self, t: Tensor, x: Tensor, u: Tensor) -> Tensor:
+        """Output ``(B, q)`` when the input ``u`` ``(B, m)`` is known too; ``h(t, x)`` unless the
+        plant has a direct feedthrough (:class:`~neuroadapt.plants.LinearPlant` with ``D ≠ 0``)."""
+        return self.h(t, x)
+
     # -- block interface ---------------------------------------------------
     def state_decl(self):
         return {"x": StateDecl((self.n_states,))}
 
     def initial_state(self, batch, dtype, device):
         return {"x": self.x0.to(dtype=dtype, device=device)}
+
+    reads = ()
+    writes = ("x", "y")
 
     def output(self, t, s, sig):
         x = s["x"]

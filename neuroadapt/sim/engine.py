@@ -48,12 +48,15 @@ from typing import Callable, Dict, List, Optional, Sequence, Tuple
 
 import torch
 
+from .metrics import METRICS, both, where
+
 Tensor = torch.Tensor
 
 #: Divergence reason codes recorded per member.
 REASONS = {0: "", 1: "non-finite state", 2: "plant state exceeded bound"}
 
-ACC_NAMES = ("sum_e2", "max_e", "sum_e2_final", "max_e_final", "n", "n_final", "sum_u2", "max_u", "tv_u", "n_u")
+#: The metric accumulators of the carry (:data:`neuroadapt.sim.metrics.METRICS`).
+ACC_NAMES = METRICS.accumulators
 
 _WARNED: set = set()
 
@@ -66,21 +69,7 @@ def warn_once(key: str, message: str) -> None:
     warnings.warn(message, RuntimeWarning, stacklevel=3)
 
 
-def _where(cond, a, b):
-    """``torch.where`` that also takes a Python bool (eager engine: a static branch)."""
-    if isinstance(cond, bool):
-        return a if cond else b
-    return torch.where(cond, a, b)
-
-
-def _and(a, b):
-    if isinstance(a, bool) and isinstance(b, bool):
-        return a and b
-    if isinstance(a, bool):
-        return b if a else False
-    if isinstance(b, bool):
-        return a if b else False
-    return a & b
+_where, _and = where, both
 
 
 @dataclass
@@ -101,6 +90,11 @@ class RunPlan:
     k_final: int
     has_e: bool
     p_u: int
+    #: how the tracking error is formed: ``"e"`` (the controller's ``e``, no observer) or ``"e+x-xhat"``
+    #: (an observer in the loop: the controller's ``e`` is of the estimate, ``e + x − x̂`` is of the plant)
+    track: str = "e"
+    #: an observer estimates the plant state: accumulate the estimation error ``x̂ − x`` too
+    has_est: bool = False
     rec_states: List[Tuple[str, bool]] = field(default_factory=list)  # (key, as_norm)
     rec_sig: List[str] = field(default_factory=list)
     rec_shapes: Dict[str, Tuple[tuple, torch.dtype]] = field(default_factory=dict)
@@ -185,35 +179,9 @@ class StepProgram:
 
     # ------------------------------------------------------------------ metrics
     def accumulate(self, acc: Dict[str, Tensor], k, sig, u_applied, mask, u_prev, k_final=None):
-        """Step-accurate metric accumulators (same arithmetic in both engines); returns new u_prev.
-
-        ``k_final`` (B,) is the first step of the final window as a tensor (traced step); ``None``
-        takes ``plan.k_final`` (eager engine: a Python branch).
-        """
-        P = self.plan
-        B = P.B
-        m = mask.to(P.dtype)
-        if P.has_e:
-            e2 = sig["e"].reshape(B, -1).pow(2).sum(1)
-            en = e2.sqrt()
-            g1 = k >= 1
-            gf = _and(g1, k >= (P.k_final if k_final is None else k_final))
-            acc["sum_e2"] = _where(g1, acc["sum_e2"] + m * e2, acc["sum_e2"])
-            acc["n"] = _where(g1, acc["n"] + m, acc["n"])
-            acc["max_e"] = _where(g1, torch.where(mask, torch.maximum(acc["max_e"], en), acc["max_e"]), acc["max_e"])
-            acc["sum_e2_final"] = _where(gf, acc["sum_e2_final"] + m * e2, acc["sum_e2_final"])
-            acc["n_final"] = _where(gf, acc["n_final"] + m, acc["n_final"])
-            acc["max_e_final"] = _where(gf, torch.where(mask, torch.maximum(acc["max_e_final"], en),
-                                                        acc["max_e_final"]), acc["max_e_final"])
-        if u_applied is not None:
-            uu = u_applied.reshape(B, -1)
-            acc["sum_u2"] = acc["sum_u2"] + m * uu.pow(2).sum(1)
-            acc["max_u"] = torch.where(mask, torch.maximum(acc["max_u"], uu.abs().amax(1)), acc["max_u"])
-            acc["n_u"] = acc["n_u"] + m
-            g1 = k >= 1
-            acc["tv_u"] = _where(g1, acc["tv_u"] + m * (uu - u_prev).abs().sum(1), acc["tv_u"])
-            return uu
-        return u_prev
+        """Step-accurate metric accumulators (:meth:`neuroadapt.sim.metrics.MetricsContract.update`, the same
+        arithmetic in both engines); returns the new ``u_prev``."""
+        return METRICS.update(acc, k, sig, u_applied, mask, u_prev, self.plan, k_final)
 
     # ------------------------------------------------------------------ the step
     def step(self, k, k0, c: Dict[str, Tensor]) -> Dict[str, Tensor]:

@@ -35,9 +35,10 @@ The other members are unaffected.
 """
 from __future__ import annotations
 
+import contextlib
+import logging
 import math
 import os
-import time as _time
 import types
 from dataclasses import dataclass, field
 from typing import Dict, List, Optional, Sequence
@@ -45,16 +46,145 @@ from typing import Dict, List, Optional, Sequence
 import numpy as np
 import torch
 
-from ..errors import BuildError, ConfigError
+from ..errors import BuildError, ConfigError, NeuroadaptError
 from .block import Block, Signals, StateDecl, batched
-from .engine import ACC_NAMES, REASONS, RunPlan, StepProgram, compile_available, compiled_runner, warn_once
-from .integrators import STEPPERS
+from .engine import ACC_NAMES, REASONS, RunPlan, StepProgram, compile_available, warn_once
 from .recorder import make_recorder
+from .runners import make_runner
+from .spec import EngineOptions, Recording, SimSpec, show, spec_fields
 from .trajectory import Trajectory
 
 Tensor = torch.Tensor
 #: Per-member states larger than this are recorded as their Frobenius norm unless asked for by name.
 RECORD_FULL_MAX = 16
+
+
+log = logging.getLogger("neuroadapt.sim")
+
+#: A run estimated to take longer than this (s) is announced on stderr.
+LONG_RUN_S = 600.0
+
+
+def _available_memory() -> int:
+    """Bytes of memory available to a new allocation (``MemAvailable``; half the physical memory where the
+    system does not say)."""
+    env = os.environ.get("NEUROADAPT_RECORD_MAX_BYTES")
+    if env:
+        return int(float(env))
+    try:
+        with open("/proc/meminfo", encoding="ascii") as fh:
+            for line in fh:
+                if line.startswith("MemAvailable:"):
+                    return int(line.split()[1]) * 1024
+    except OSError:
+        pass
+    try:
+        return os.sysconf("SC_PAGE_SIZE") * os.sysconf("SC_PHYS_PAGES") // 2
+    except (ValueError, OSError, AttributeError):  # pragma: no cover
+        return 2 ** 34
+
+
+def check_record_memory(samples: int, batch: int, per_sample: int, record_every: int) -> None:
+    """Refuse (``ConfigError`` naming ``sim.record_every``) a record held in memory that would not fit:
+    ``samples × batch × per_sample`` float64 values against the memory available."""
+    need = 8 * samples * batch * per_sample
+    have = _available_memory()
+    if need > 0.8 * have:
+        raise ConfigError("sim.record_every", f"recording every {record_every} step(s) would hold "
+                                              f"{need / 2 ** 30:.3g} GiB in memory ({samples} samples x {batch} "
+                                              f"members x {per_sample} values) but {have / 2 ** 30:.3g} GiB are "
+                                              f"available; raise sim.record_every or set sim.stream_to")
+
+
+def _say_if_long(remaining_s: float, engine: str, per_step_s: float) -> None:
+    if remaining_s > LONG_RUN_S:
+        hint = "; compile: true runs long runs faster" if engine == "eager" else ""
+        log.warning(f"this run is estimated to take {remaining_s / 60:.0f} more minutes "
+                    f"({per_step_s * 1e3:.3g} ms per step, {engine} engine{hint})")
+
+
+@contextlib.contextmanager
+def _guard(where: str, when: str):
+    """Turn an exception that is not already a neuroadapt error into a :class:`BuildError` naming ``where``."""
+    try:
+        yield
+    except NeuroadaptError:
+        raise
+    except Exception as exc:  # noqa: BLE001 - reported with the block it came from
+        text = str(exc).strip()
+        msg = text.splitlines()[0][:300] if text else ""
+        raise BuildError(f"{where}: failed {when}: {type(exc).__name__}: {msg}") from None
+
+
+_SKIP = (type, types.FunctionType, types.MethodType, types.ModuleType, types.BuiltinFunctionType,
+         str, bytes, int, float, complex, bool, torch.dtype, torch.device)
+_HIDDEN = ("_modules", "_buffers", "_parameters")
+
+
+def _children(obj):
+    if isinstance(obj, dict):
+        return list(obj.items()), obj.__setitem__
+    if isinstance(obj, list):
+        return list(enumerate(obj)), obj.__setitem__
+    if hasattr(obj, "__dict__") and not isinstance(obj, _SKIP):
+        d = vars(obj)
+        return list(d.items()), d.__setitem__
+    return [], None
+
+
+def _walk_tensors(root, prefix: str, max_depth: int = 8):
+    """``(dotted path, setter, key, tensor)`` for every tensor reachable from ``root`` through
+    attributes, dicts and lists (module internals ``_modules``/``_buffers``/``_parameters`` left out of
+    the path: ``controller.network.centres``)."""
+    seen: set = set()
+    stack = [(root, prefix, 0)]
+    while stack:
+        obj, path, depth = stack.pop()
+        if depth > max_depth or id(obj) in seen or isinstance(obj, _SKIP):
+            continue
+        seen.add(id(obj))
+        items, setter = _children(obj)
+        for key, v in items:
+            sub = path if key in _HIDDEN else (f"{path}[{key}]" if isinstance(key, int) else f"{path}.{key}")
+            if isinstance(v, torch.Tensor):
+                yield sub, setter, key, v
+            else:
+                stack.append((v, sub, depth + 1))
+
+
+def _walk_objects(root, max_depth: int = 8):
+    """Every non-tensor object reachable from ``root`` (``root`` first)."""
+    seen: set = set()
+    stack = [(root, 0)]
+    while stack:
+        obj, depth = stack.pop()
+        if depth > max_depth or id(obj) in seen or isinstance(obj, (_SKIP, torch.Tensor)):
+            continue
+        seen.add(id(obj))
+        yield obj
+        items, _ = _children(obj)
+        stack.extend((v, depth + 1) for _, v in items)
+
+
+def _spec_from(cls, obj, given: dict, name: str):
+    """``obj`` (a spec object) or one built from the keyword shorthands in ``given``; both at once is an
+    error unless the shorthands are left at their defaults."""
+    from dataclasses import MISSING, fields
+
+    names = spec_fields(cls)
+    if obj is None:
+        for k in ("T", "dt"):
+            if k in names and given[k] is None:
+                raise ConfigError(f"sim.{k}", f"required ({'final time' if k == 'T' else 'integration step'}, s)")
+        return cls(**{k: given[k] for k in names if not (given[k] is None and k in ("T", "dt"))})
+    if not isinstance(obj, cls):
+        raise ConfigError(name, f"expected a {cls.__name__}, got {show(obj)}")
+    for f in fields(cls):
+        v, d = given[f.name], (None if f.default is MISSING else f.default)
+        if v is d or (isinstance(v, (str, int, float, bool)) and v == d and type(v) is type(d)):
+            continue
+        raise ConfigError(name, f"give {f.name} in the {cls.__name__} or as a keyword, not both")
+    return obj
 
 
 @dataclass
@@ -90,6 +220,23 @@ class SimResult:
         from ..analysis.metrics import compute_metrics
 
         return compute_metrics(self, **kwargs)
+
+    def metrics_frame(self, metrics=None, params=None, **kwargs):
+        """Metrics as a :class:`pandas.DataFrame`, one row per member (extra ``[data]``); see
+        :func:`neuroadapt.interop.data.metrics_frame`."""
+        from ..interop.data import metrics_frame
+
+        return metrics_frame(self, metrics, params, **kwargs)
+
+    def __repr__(self) -> str:
+        from ..interop.display import as_text, result_summary
+
+        return as_text(*result_summary(self))
+
+    def _repr_html_(self) -> str:
+        from ..interop.display import as_html, result_summary
+
+        return as_html(*result_summary(self))
 
 
 class ClosedLoop:
@@ -136,9 +283,50 @@ class ClosedLoop:
             if not isinstance(blk, Block):
                 raise BuildError(f"{slot}: expected a neuroadapt Block, got {type(blk).__name__}")
             blk.slot = slot
+        sections = {id(b): sec for sec, b in self._sections()}
         for blk in self.blocks.values():
-            blk.bind(self)
+            with _guard(f"{sections[id(blk)]} ({type(blk).__name__})", "when the loop was built"):
+                blk.bind(self)
+        self._check_wiring()
         self._layout()
+
+    def _check_wiring(self) -> None:
+        """Refuse a block whose declared reads (:attr:`Block.reads`) are not written before it in the loop
+        order (reference → reference model → plant → observer → controller → actuators), naming the reader
+        and, when a later block writes the signal, that block too."""
+        order = [(sec, blk) for sec, blk in self._sections() if sec != "reference"]
+        order = [o for o in order if not o[0].startswith("actuators")] + \
+                [o for o in order if o[0].startswith("actuators")]
+        written = {"t"} | ({"r"} if self.reference is not None else set())
+        complete = True  # every block so far declared what it writes
+        for i, (sec, blk) in enumerate(order):
+            for want in blk.declared("reads") or ():
+                options = want.split("|")
+                if any(o in written for o in options) or not complete:
+                    continue
+                later = [f"{s2} ({type(b2).__name__})" for s2, b2 in order[i + 1:]
+                         if set(options) & set(b2.declared("writes") or ())]
+                where = (f"; {later[0]} writes it, but only after {sec} in the loop order" if later else
+                         "; no block of this loop writes it")
+                raise BuildError(f"{sec} ({type(blk).__name__}) reads signal {want!r}{where} (written before it: "
+                                 f"{', '.join(sorted(written))})")
+            w = blk.declared("writes")
+            if w is None:
+                complete = False
+            else:
+                written |= set(w)
+            if blk.slot == "ctrl":
+                written |= {"u_cmd", "u_plant"}
+
+    def __repr__(self) -> str:
+        from ..interop.display import as_text, loop_summary
+
+        return as_text(*loop_summary(self))
+
+    def _repr_html_(self) -> str:
+        from ..interop.display import as_html, loop_summary
+
+        return as_html(*loop_summary(self))
 
     # ------------------------------------------------------------------ layout
     def _layout(self):
@@ -211,6 +399,72 @@ class ClosedLoop:
                 sig.update(blk.output(t, per[slot], sig))
         return sig
 
+    def _error_sources(self, sig0: Signals):
+        """``(track, has_est, notes)``: how the tracking error of the metrics is formed (see
+        :class:`~neuroadapt.sim.engine.RunPlan`), whether the estimation error is accumulated, and a note
+        when an observer's estimate cannot be corrected out of the controller's ``e``."""
+        notes: List[str] = []
+        if self.observer is None or "xhat" not in sig0 or "x" not in sig0:
+            return "e", False, notes
+        x, xh = sig0["x"], sig0["xhat"]
+        has_est = tuple(x.shape) == tuple(xh.shape)
+        if "e" not in sig0:
+            return "e", has_est, notes
+        if has_est and tuple(sig0["e"].shape) == tuple(x.shape):
+            return "e+x-xhat", has_est, notes
+        notes.append(f"tracking metrics use the controller's e, which is formed from the observer's estimate "
+                     f"(e {tuple(sig0['e'].shape)[1:]} vs x {tuple(x.shape)[1:]}, xhat {tuple(xh.shape)[1:]})")
+        return "e", has_est, notes
+
+    def _probe(self, t0: Tensor, per, B: int) -> Signals:
+        """The first evaluation of every block, each call guarded: a block that raises (a shape
+        mismatch, a missing signal) is a :class:`BuildError` naming its section and class, not a raw
+        torch error mid-run.  Returns the signals at ``t0``."""
+        sig: Signals = {"t": t0}
+        where = "reference"
+        try:
+            if self.reference is not None:
+                sig["r"] = self.reference(t0)
+            for sec, blk in self._sections():
+                if sec == "reference":
+                    continue
+                where = f"{sec} ({type(blk).__name__})"
+                if sec.startswith("actuators"):
+                    continue
+                sig.update(blk.output(t0, per[blk.slot], sig))
+                if blk.slot == "ctrl":
+                    if "u" not in sig:
+                        raise BuildError(f"controller {type(blk).__name__} wrote no signal 'u'")
+                    sig["u_cmd"] = sig["u_plant"] = sig["u"]
+            for sec, blk in self._sections():
+                if sec.startswith("actuators"):
+                    where = f"{sec} ({type(blk).__name__})"
+                    sig.update(blk.output(t0, per[blk.slot], sig))
+            secs = {blk.slot: sec for sec, blk in self._sections() if sec != "reference"}
+            cache: dict = {}
+            for key, slot, name, _, shape, size in self.cont:
+                where = f"{secs[slot]} ({type(self.blocks[slot]).__name__}).derivative"
+                if slot not in cache:
+                    cache[slot] = self.blocks[slot].derivative(t0, per[slot], sig)
+                d = cache[slot]
+                if name not in d:
+                    raise BuildError(f"{key}: block {type(self.blocks[slot]).__name__} returned no derivative "
+                                     f"for its continuous state {name!r}")
+                got = tuple(d[name].shape)
+                if d[name].numel() != B * size:
+                    raise BuildError(f"{where}: returns shape {got} for {key!r}, which is declared {tuple(shape)} per "
+                                     f"member (expected {(B,) + tuple(shape)}): a per-member parameter with more "
+                                     f"members than the batch ({B})?")
+        except (ConfigError, BuildError):
+            raise
+        except KeyError as exc:
+            raise BuildError(f"{where}: reads signal {exc.args[0]!r}, which no block before it writes; signals "
+                             f"at that point: {', '.join(sorted(k for k in sig if k != 't'))}") from None
+        except Exception as exc:  # noqa: BLE001 - reported with the block that raised
+            msg = str(exc).strip().splitlines()[0][:300] if str(exc).strip() else ""
+            raise BuildError(f"{where}: failed on its first evaluation: {type(exc).__name__}: {msg}") from None
+        return sig
+
     def derivatives(self, t: Tensor, per, sig: Signals, B: int) -> Tensor:
         parts = []
         cache = {}
@@ -225,13 +479,15 @@ class ClosedLoop:
         return torch.cat(parts, dim=1)
 
     # ------------------------------------------------------------------ run
-    def simulate(self, T: float, dt: float, batch: int = 1, method: str = "rk4",
+    def simulate(self, T: Optional[float] = None, dt: Optional[float] = None, batch: int = 1, method: str = "rk4",
                  control_period: Optional[float] = None, delay=None, bound: float = 1e8,
                  record_every: int = 1, record: Optional[Sequence[str]] = None,
                  final_window: float = 0.2, dtype: torch.dtype = torch.float64, device="cpu",
                  progress: Optional[bool] = None, state0: Optional[Dict[str, Tensor]] = None, *,
                  compile="auto", stream_to: Optional[str] = None, stream_chunk: int = 256,
-                 chunk_steps: Optional[int] = None, block_size: Optional[int] = None) -> SimResult:
+                 chunk_steps: Optional[int] = None, block_size: Optional[int] = None,
+                 spec: Optional[SimSpec] = None, recording: Optional[Recording] = None,
+                 engine: Optional[EngineOptions] = None) -> SimResult:
         """Run the loop from t = 0 to ``T`` with step ``dt``.
 
         Parameters
@@ -296,69 +552,51 @@ class ClosedLoop:
             add ``blocks``, ``block_size``, ``threads`` and ``blocking`` (why the batch is not split
             into member blocks, ``None`` when it is).
         """
-        if method not in STEPPERS:
-            raise ConfigError("sim.method", f"must be one of {sorted(STEPPERS)}, got {method!r}")
-        T = float(T)
-        dt = float(dt)
-        if not (dt > 0 and math.isfinite(dt)):
-            raise ConfigError("sim.dt", f"must be > 0, got {dt!r}")
-        if not (T > 0 and math.isfinite(T)):
-            raise ConfigError("sim.T", f"must be > 0, got {T!r}")
-        if int(record_every) < 1:
-            raise ConfigError("sim.record_every", f"must be >= 1, got {record_every!r}")
-        if dtype not in (torch.float64, torch.float32):
-            raise ConfigError("sim.dtype", f"must be torch.float64 or torch.float32, got {dtype!r}")
-        if compile not in ("auto", True, False):
-            raise ConfigError("sim.compile", f"must be 'auto', True or False, got {compile!r}")
-        if block_size is not None and (isinstance(block_size, bool) or not isinstance(block_size, int)
-                                       or block_size < 0):
-            raise ConfigError("sim.block_size", f"must be an integer >= 0, got {block_size!r}")
-        record_every = int(record_every)
-        n_steps = int(round(T / dt))
-        if n_steps < 1:
-            raise ConfigError("sim.dt", f"dt = {dt} is larger than T = {T}")
-        B = int(batch)
-        if B < 1:
-            raise ConfigError("sim.batch", f"must be >= 1, got {batch!r}")
-        device = torch.device(device)
-        if device.type == "cuda" and device.index is None and torch.cuda.is_available():
-            device = torch.device("cuda", torch.cuda.current_device())
+        given = {"T": T, "dt": dt, "batch": batch, "method": method, "control_period": control_period,
+                 "delay": delay, "bound": bound, "final_window": final_window, "record_every": record_every,
+                 "record": record, "stream_to": stream_to, "stream_chunk": stream_chunk, "compile": compile,
+                 "block_size": block_size, "chunk_steps": chunk_steps, "dtype": dtype, "device": device}
+        spec = _spec_from(SimSpec, spec, given, "spec")
+        recording = _spec_from(Recording, recording, given, "recording")
+        engine = _spec_from(EngineOptions, engine, given, "engine")
+        return self.run(spec, recording, engine, progress=progress, state0=state0)
 
-        # sampling / delay
-        held = control_period is not None or delay is not None
-        ns = 1
-        if control_period is not None:
-            ratio = float(control_period) / dt
-            ns = int(round(ratio))
-            if ns < 1 or abs(ratio - ns) > 1e-6 * max(1.0, ratio):
-                raise ConfigError("sim.control_period",
-                                  f"must be a positive integer multiple of dt = {dt}, got {control_period!r}")
-        if delay is not None:
-            dly = torch.as_tensor(delay, dtype=torch.float64).reshape(-1)
-            if dly.numel() == 1:
-                dly = dly.expand(B)
-            if dly.numel() != B:
-                raise ConfigError("sim.delay", f"expected a scalar or {B} delays, got {dly.numel()}")
-            if (dly < 0).any() or not torch.isfinite(dly).all():
-                raise ConfigError("sim.delay", f"delays must be finite and >= 0, got {dly.tolist()}")
-            d_steps = torch.round(dly / dt).long().to(device)
-        else:
-            d_steps = torch.zeros(B, dtype=torch.long, device=device)
-        L = int(d_steps.max().item()) + 1
+    def run(self, spec: SimSpec, recording: Optional[Recording] = None, engine: Optional[EngineOptions] = None,
+            progress: Optional[bool] = None, state0: Optional[Dict[str, Tensor]] = None) -> SimResult:
+        """Run the loop as the spec objects say (what :meth:`simulate` calls after building them).
 
-        changes = self._cast_blocks(device, dtype)
+        The blocks are checked against the run before the first step (:meth:`check`): a per-member
+        parameter whose length is not the batch, a network whose features disagree with its
+        ``n_features``, a float32 tensor in a float64 run, a block whose first evaluation fails — each
+        a :class:`~neuroadapt.errors.ConfigError` or :class:`~neuroadapt.errors.BuildError` naming the
+        block and the field.
+        """
+        recording = recording or Recording()
+        engine = engine or EngineOptions()
+        changes = self._cast_blocks(engine.device, engine.dtype)
         try:
-            return self._run(T, dt, B, method, ns, held, d_steps, L, bound, record_every, record, final_window,
-                             dtype, device, progress, state0, compile, stream_to, stream_chunk, chunk_steps,
-                             n_steps, control_period, delay, block_size)
+            self.check(spec.batch, engine.dtype)
+            return self._run(spec, recording, engine, progress, state0)
         finally:
             self._restore(changes)
 
+    def _sections(self):
+        """``(config section, block)`` of every block and the reference command, for error messages."""
+        names = {"ref": "ref_model", "plant": "plant", "obs": "observer", "ctrl": "controller"}
+        acts = [k for k in self.blocks if k.startswith("act")]
+        for slot, blk in self.blocks.items():
+            sec = names.get(slot) or (f"actuators[{acts.index(slot)}]" if len(acts) > 1 else "actuators[0]")
+            yield sec, blk
+        if self.reference is not None:
+            yield "reference", self.reference
+
     def _cast_blocks(self, device: torch.device, dtype: torch.dtype) -> list:
         """Move every tensor the blocks hold (buffers and plain attributes, laws and terms included)
-        to ``device`` and, for float32 runs, float64 tensors to float32.  Returns what to restore."""
+        to ``device`` and, for float32 runs, float64 tensors to float32.  Returns what to restore.
+
+        A float32 tensor in a float64 run is a :class:`ConfigError` naming the block and attribute
+        (it would make the run float32 in places, or fail mid-run on mixed dtypes)."""
         changes: list = []
-        seen: set = set()
 
         def conv(v):
             nv = v
@@ -370,52 +608,66 @@ class ClosedLoop:
                 nv = torch.nn.Parameter(nv, requires_grad=v.requires_grad)
             return nv
 
-        skip = (type, types.FunctionType, types.MethodType, types.ModuleType, types.BuiltinFunctionType,
-                str, bytes, int, float, complex, bool, torch.dtype, torch.device)
-
-        def walk(obj, depth):
-            if depth > 8 or id(obj) in seen or isinstance(obj, skip):
-                return
-            seen.add(id(obj))
-            if isinstance(obj, dict):
-                items, setter = list(obj.items()), obj.__setitem__
-            elif isinstance(obj, list):
-                items, setter = list(enumerate(obj)), obj.__setitem__
-            elif hasattr(obj, "__dict__"):
-                d = vars(obj)
-                items, setter = list(d.items()), d.__setitem__
-            else:
-                return
-            for key, v in items:
-                if isinstance(v, torch.Tensor):
+        try:
+            for sec, blk in self._sections():
+                for path, setter, key, v in _walk_tensors(blk, sec):
+                    if dtype == torch.float64 and v.dtype in (torch.float32, torch.float16, torch.bfloat16):
+                        raise ConfigError(path, f"is a {str(v.dtype).replace('torch.', '')} tensor of "
+                                                f"{type(blk).__name__} in a float64 run; make it float64 (or run "
+                                                f"with dtype float32)")
                     nv = conv(v)
                     if nv is not v:
                         changes.append((setter, key, v))
                         setter(key, nv)
-                else:
-                    walk(v, depth + 1)
-
-        for blk in list(self.blocks.values()) + ([self.reference] if self.reference is not None else []):
-            walk(blk, 0)
+        except BaseException:
+            self._restore(changes)
+            raise
         return changes
+
+    def check(self, batch: int, dtype: torch.dtype = torch.float64) -> None:
+        """Check the blocks against a run of ``batch`` members before any step is taken.
+
+        Every object the blocks hold that has a ``check_batch(batch)`` method (an
+        :class:`~neuroadapt.laws.AdaptiveLaw`: per-member Γ, σ, μ, ν) or a ``check_features(dtype)``
+        method (an :class:`~neuroadapt.approximators.Approximator`: the width of ``features`` against
+        ``n_features``) is asked; they raise naming the field.
+        """
+        seen: set = set()
+        for sec, blk in self._sections():
+            for obj in _walk_objects(blk):
+                if id(obj) in seen:
+                    continue
+                seen.add(id(obj))
+                if callable(getattr(obj, "check_batch", None)) and not isinstance(obj, type):
+                    obj.check_batch(batch)
+                if callable(getattr(obj, "check_features", None)) and not isinstance(obj, type):
+                    obj.check_features(dtype)
 
     @staticmethod
     def _restore(changes: list) -> None:
         for setter, key, v in reversed(changes):
             setter(key, v)
 
-    def _run(self, T, dt, B, method, ns, held, d_steps, L, bound, record_every, record, final_window,
-             dtype, device, progress, state0, compile, stream_to, stream_chunk, chunk_steps, n_steps,
-             control_period, delay, block_size=None) -> SimResult:
+    def _run(self, spec: SimSpec, recording: Recording, engine_opts: EngineOptions, progress, state0) -> SimResult:
+        T, dt, B, method = spec.horizon, spec.dt, spec.batch, spec.method
+        n_steps, ns, held, bound, final_window = spec.n_steps, spec.ns, spec.held, spec.bound, spec.final_window
+        control_period, delay = spec.control_period, spec.delay
+        record_every, record = recording.record_every, recording.record
+        stream_to, stream_chunk = recording.stream_to, recording.stream_chunk
+        compile, block_size, chunk_steps = engine_opts.compile, engine_opts.block_size, engine_opts.chunk_steps
+        dtype, device = engine_opts.dtype, engine_opts.device
+        d_steps = spec.delay_steps(device)
+        L = int(d_steps.max().item()) + 1
         with torch.no_grad():
-            S0 = self.initial_state(B, dtype, device)
-            if state0:
-                for k, v in state0.items():
-                    if k not in S0:
-                        raise ConfigError("state0", f"unknown state {k!r}; states: {sorted(S0)}")
-                    S0[k] = batched(torch.as_tensor(v, dtype=dtype, device=device), B,
-                                    tuple(S0[k].shape[1:]), f"state0.{k}")
-            y = self.pack(S0, B).to(dtype)
+            with _guard("initial state", f"for a batch of {B}"):
+                S0 = self.initial_state(B, dtype, device)
+                if state0:
+                    for k, v in state0.items():
+                        if k not in S0:
+                            raise ConfigError("state0", f"unknown state {k!r}; states: {sorted(S0)}")
+                        S0[k] = batched(torch.as_tensor(v, dtype=dtype, device=device), B,
+                                        tuple(S0[k].shape[1:]), f"state0.{k}")
+                y = self.pack(S0, B).to(dtype)
             disc = {key: S0[key] for key, *_ in self.disc}
             t0 = torch.zeros((), dtype=dtype, device=device)
 
@@ -423,10 +675,10 @@ class ClosedLoop:
             per = self.unpack(y)
             for key, slot, name, *_ in self.disc:
                 per[slot][name] = disc[key]
-            sig0 = self.outputs(t0, per, None)
+            sig0 = self._probe(t0, per, B)
             p_u = sig0["u"].shape[-1] if sig0["u"].ndim > 1 else 1
-            self.derivatives(t0, per, sig0, B)  # raises on a missing derivative
             has_e = "e" in sig0
+            track, has_est, notes = self._error_sources(sig0)
 
             # record selection
             full = set(record or [])
@@ -437,7 +689,7 @@ class ClosedLoop:
                        and (v[0].numel() <= RECORD_FULL_MAX or k in full)]
             for k in full:
                 if k not in S0 and k not in sig0:
-                    raise ConfigError("record", f"unknown signal {k!r}; have {sorted(set(S0) | set(sig0))}")
+                    raise ConfigError("sim.record", f"unknown signal {k!r}; have {sorted(set(S0) | set(sig0))}")
             rec_shapes = {}
             for k in rec_sig:
                 shape = tuple(sig0[k].shape)
@@ -445,29 +697,25 @@ class ClosedLoop:
                     shape = (B, p_u) if len(shape) > 1 else shape
                 dt_k = sig0[k].dtype if sig0[k].is_floating_point() else dtype
                 rec_shapes[k] = (shape, dt_k)
+            if stream_to is None:
+                per_sample = sum(1 if norm else int(np.prod(S0[key].shape[1:])) for key, norm in rec_names_state)
+                per_sample += sum(int(np.prod(rec_shapes[k][0][1:])) for k in rec_sig) + 1
+                check_record_memory(n_steps // record_every + 1, B, per_sample, record_every)
 
             k_final = int(math.ceil((1.0 - float(final_window)) * n_steps - 1e-9))
             plan = RunPlan(B=B, dtype=dtype, device=device, method=method, dt=dt, n_steps=n_steps, ns=ns,
                            held=held, L=L, d_steps=d_steps, bound=float(bound), k_final=k_final, has_e=has_e,
+                           track=track, has_est=has_est,
                            p_u=p_u, rec_states=rec_names_state, rec_sig=rec_sig, rec_shapes=rec_shapes)
             prog = StepProgram(self, plan)
             carry = prog.initial_carry(y, disc, sig0["u"].reshape(B, p_u).to(dtype))
 
-            # engine
+            # engine: chosen before the loop; the runner compiles (or falls back) on its own
             engine, reason = self._choose_engine(compile, n_steps, B, device)
-            runner = None
-            layout = None
-            compile_s = 0.0
+            runner = make_runner(engine, prog, reason, block_size, device)
             n_rec = n_steps // record_every + 1
             recorder = make_recorder(n_rec, stream_to, stream_chunk)
             cap = int(chunk_steps) if chunk_steps else 20000
-            if cap < 1:
-                raise ConfigError("sim.chunk_steps", f"must be >= 1, got {chunk_steps!r}")
-
-            def eager_run(k0, k1, c):
-                for k in range(k0, k1):
-                    c = prog.step(k, k0, c)
-                return c
 
             bar = None
             if progress:
@@ -482,6 +730,7 @@ class ClosedLoop:
 
             wall = 0.0
             steps_timed = 0
+            estimated = False
             k = 0
             try:
                 while k < n_steps:
@@ -490,35 +739,13 @@ class ClosedLoop:
                     if rec_now:
                         st = prog.record_states(carry["y"], {key: carry["disc/" + key] for key in prog.disc_keys})
                         st = {n: to_np(v) for n, v in st.items()}
-                    if engine == "compiled" and runner is None:
-                        tic = _time.perf_counter()
-                        try:
-                            runner, layout = compiled_runner(prog, carry, block_size)
-                            k1 = k + 1  # the first call compiles: one step, so its time is the compile time
-                            carry = runner(k, k1, carry)
-                            if device.type == "cuda":
-                                torch.cuda.synchronize(device)
-                        except Exception as exc:  # compilation unavailable or failed: eager, one warning
-                            if runner is not None:
-                                runner.close()
-                            runner = None
-                            layout = None
-                            engine = "eager"
-                            reason = f"{type(exc).__name__}: {str(exc).strip().splitlines()[0][:300]}" \
-                                if str(exc).strip() else type(exc).__name__
-                            warn_once("compile-failed:" + reason,
-                                      f"neuroadapt: compiled engine unavailable ({reason}); running the eager "
-                                      f"engine instead (same results, slower)")
-                            compile_s += _time.perf_counter() - tic
-                            continue
-                        compile_s += _time.perf_counter() - tic
-                    else:
-                        tic = _time.perf_counter()
-                        carry = runner(k, k1, carry) if runner is not None else eager_run(k, k1, carry)
-                        if device.type == "cuda":
-                            torch.cuda.synchronize(device)
-                        wall += _time.perf_counter() - tic
+                    carry, k1, step_s = runner.advance(k, k1, carry)
+                    if step_s is not None:
+                        wall += step_s
                         steps_timed += k1 - k
+                        if not estimated and (steps_timed >= 200 or wall > 2.0):
+                            estimated = True
+                            _say_if_long(wall / steps_timed * (n_steps - k1), runner.engine, wall / steps_timed)
                     if rec_now:
                         st.update({s: to_np(carry["rec/" + s]) for s in rec_sig})
                         recorder.append(k * dt, st)
@@ -548,29 +775,25 @@ class ClosedLoop:
                 meta = {"dt": dt, "record_every": record_every, "batch": B, "method": method, "T": T,
                         "control_period": control_period, "held": held,
                         "delay_steps": d_steps.cpu().tolist() if delay is not None else None,
-                        "engine": engine, "dtype": str(dtype).replace("torch.", ""), "device": str(device)}
+                        "engine": runner.engine, "dtype": str(dtype).replace("torch.", ""), "device": str(device)}
                 traj = recorder.finish(meta)
             except BaseException:
                 recorder.abort()
                 raise
             finally:
-                if runner is not None:
-                    runner.close()
+                runner.close()
 
         accum = {k: v.detach().cpu().numpy() for k, v in acc.items()}
         accum["T"] = np.array(T)
         accum["dt"] = np.array(dt)
         accum["has_e"] = np.array(has_e)
+        accum["has_est"] = np.array(has_est)
         ds = carry["div_step"].cpu().numpy()
         dtime = np.where(ds >= 0, ds * dt, np.nan)
         reasons = [REASONS[int(r)] for r in carry["div_reason"].cpu().numpy()]
         info = {"n_steps": n_steps, "steps_per_s": steps_timed / max(wall, 1e-12) if steps_timed else 0.0,
-                "engine": engine, "compile_s": compile_s, "fallback": reason if engine == "eager" else None,
-                "timed_steps": steps_timed}
-        if runner is not None:
-            info["compile_cache"] = runner.cached  # "memory", "disk" or None (compiled in this run)
-            info["trace_s"] = runner.trace_s
-            info.update(layout or {})
+                **runner.info(), "timed_steps": steps_timed,
+                "tracking_error": "x - x_m from e + (x - xhat)" if track != "e" else "controller e", "notes": notes}
         return SimResult(traj, accum, ds >= 0, dtime, reasons, final_state, wall, info=info)
 
     @staticmethod
