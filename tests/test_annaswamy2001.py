@@ -6,14 +6,14 @@ import numpy as np
 import pytest
 import torch
 
-from neuroadapt.controllers.nlp_adaptive import (NLPAdaptiveController, NLPTerm, StribeckNLPController,
-                                                 composite_error_gain, friction_tuning)
+from neuroadapt.controllers.nlp_adaptive import NLPAdaptiveController, NLPTerm, composite_error_gain
 from neuroadapt.errors import BuildError, ConfigError
 from neuroadapt.laws.minmax import lemma31
 from neuroadapt.plants.nlp_plants import NLPPlant, StribeckMassSigned
 from neuroadapt.reference.commands import Sine
 from neuroadapt.reference.model import ReferenceModel
 from neuroadapt.sim import ClosedLoop
+from papers_repro.annaswamy2001.blocks import StribeckNLPController, friction_tuning
 
 torch.set_num_threads(1)
 
@@ -109,6 +109,7 @@ def test_nlp_controller_laws_match_equations_term_by_term():
     assert torch.allclose(out2["u"], out["u"], atol=1e-9)
 
 
+@pytest.mark.slow  # over 10 s
 def test_nlp_controller_lyapunov_function_is_nonincreasing_in_closed_loop():
     plant, ctrl, ref = _toy()
     loop = ClosedLoop(plant, ctrl, reference=Sine(1.0, 0.5), ref_model=ref)
@@ -181,6 +182,7 @@ def test_stribeck_plant_signs_and_controller_config_errors():
 
 # --------------------------------------------------------------------------- the reproduction (quick)
 
+@pytest.mark.slow  # a reproduction's quick run
 def test_reproduce_quick_exit_zero_json_shape_and_observer_verdicts():
     from neuroadapt.repro import reproduce
 

@@ -18,9 +18,10 @@ from neuroadapt.controllers.backstepping import (KAPPA, BacksteppingARC, Derivat
                                                  backstepping_ac, backstepping_drc, lyapunov_bound)
 from neuroadapt.errors import BuildError, ConfigError
 from neuroadapt.estimators import IdentityMap, SmoothBoxProjection
-from neuroadapt.plants.strict_feedback import SemiStrictFeedbackPlant, YaoTomizukaExample
+from neuroadapt.plants.strict_feedback import SemiStrictFeedbackPlant
 from neuroadapt.registry import lookup
 from neuroadapt.sim import ClosedLoop
+from papers_repro.yao1997.blocks import YaoTomizukaExample
 
 torch.set_default_dtype(torch.float64)
 
@@ -418,6 +419,7 @@ def proj_in_set(proj, v):
     return proj.contains(v).all()
 
 
+@pytest.mark.slow  # over 10 s
 def test_batched_modes_equal_single_runs():
     loop, *_ = example(["ARC", "DRC", "AC"], d=torch.tensor([0.02, 0.02, 0.02]))
     res = loop.simulate(0.2, 2e-3, batch=3)

@@ -14,8 +14,7 @@ from neuroadapt.controllers.dynamic_inversion import AffineFeatures, DynamicInve
 from neuroadapt.errors import BuildError, ConfigError
 from neuroadapt.plants.aircraft import TransportRateModel
 from neuroadapt.repro import reproduce
-from neuroadapt.repro._nguyen import e1, e2, linear
-from neuroadapt.repro._nguyen.laws import MemberExactLaw
+from papers_repro.nguyen2008 import e1, e2, linear
 
 F64 = torch.float64
 
@@ -103,6 +102,7 @@ def test_pi_error_system_p_matches_eq104_and_eq106():
 
 
 # ============================================================================ member-wise exact update
+@pytest.mark.slow  # over 10 s
 def test_member_exact_update_matches_a_stiff_solver_and_explicit_members_use_the_full_rate():
     from scipy.integrate import solve_ivp
 
@@ -112,7 +112,7 @@ def test_member_exact_update_matches_a_stiff_solver_and_explicit_members_use_the
     G = torch.tensor([1e4, 1e6, 1e7, 1e4], dtype=F64)
     nu = torch.tensor([0.033, 0.1, 0.33, 0.0], dtype=F64)
     terms = [na.Gradient(), na.OptimalControlModification(nu)]
-    law = MemberExactLaw(G, terms, exact_mask=[True, True, True, False])
+    law = na.AdaptiveLaw(G, terms, exact=[True, True, True, False])
     law.bind({"P": P, "B": b, "A_c": A_c}, {"e"}, m, p)
     Th = torch.randn(Bn, m, p, generator=g, dtype=F64)
     Phi = 0.3 * torch.randn(Bn, m, generator=g, dtype=F64)
@@ -132,6 +132,31 @@ def test_member_exact_update_matches_a_stiff_solver_and_explicit_members_use_the
     assert torch.allclose(r[3], full[3]) and torch.allclose(r[:3], torch.zeros_like(r[:3]))  # ...and fully explicit
 
 
+def test_member_exact_flags_are_checked_and_a_flagged_member_without_damping_stays_explicit():
+    A_c, b, P = pi_error_system([4.9, 3.5, 2.8], [12.25, 6.25, 4.0])
+    terms = lambda nu: [na.Gradient(), na.OptimalControlModification(nu)]  # noqa: E731
+    for bad in ([], [1, 0], [[True, False]], "yes"):
+        with pytest.raises(ConfigError, match="law.exact"):
+            na.AdaptiveLaw(1e4, terms(0.1), exact=bad)
+    with pytest.raises(ConfigError, match="law.exact.*3 flags"):
+        na.AdaptiveLaw(1e4, terms(torch.tensor([0.1, 0.2], dtype=F64)), exact=[True, True, False]).bind(
+            {"P": P, "B": b, "A_c": A_c}, {"e"}, 4, 3)
+    nu = torch.tensor([0.1, 0.0, 0.2], dtype=F64)  # member 1 flagged but undamped: explicit
+    law = na.AdaptiveLaw(1e6, terms(nu), exact=[True, True, False]).bind({"P": P, "B": b, "A_c": A_c}, {"e"}, 4, 3)
+    assert law.has_stiff and law.exact_mask().reshape(-1).tolist() == [1.0, 0.0, 0.0]
+    assert law.describe()["exact"] == [True, True, False]
+    g = torch.Generator().manual_seed(5)
+    Th, Phi, e = (torch.randn(3, 4, 3, generator=g, dtype=F64), torch.randn(3, 4, generator=g, dtype=F64),
+                  torch.randn(3, 6, generator=g, dtype=F64))
+    full, r = law.full_rate(Th, Phi, {"e": e}), law.rate(Th, Phi, {"e": e})
+    assert torch.equal(r[1:], full[1:]) and not torch.allclose(r[0], full[0])
+    new = law.exact_update(Th, Phi, {"e": e}, 1e-3)
+    assert torch.equal(new[1:], Th[1:]) and not torch.equal(new[0], Th[0])
+    plain = na.AdaptiveLaw(1e6, terms(nu), exact=[False, False, False]).bind({"P": P, "B": b, "A_c": A_c}, {"e"}, 4, 3)
+    assert not plain.has_stiff and torch.equal(plain.rate(Th, Phi, {"e": e}), full)
+
+
+@pytest.mark.slow  # over 10 s
 def test_member_exact_update_decides_the_diagonal_fast_path_once_and_both_paths_agree():
     """The diagonal-N branch (decided in bind) equals the general matrix-exponential branch; a non-diagonal
     damping matrix takes the general branch and still matches a stiff solver."""
@@ -142,7 +167,7 @@ def test_member_exact_update_decides_the_diagonal_fast_path_once_and_both_paths_
     Bn, m, p = 3, 9, 3
     G = torch.tensor([1e4, 1e6, 1e7], dtype=F64)
     nu = torch.tensor([0.033, 0.1, 0.33], dtype=F64)
-    law = MemberExactLaw(G, [na.Gradient(), na.OptimalControlModification(nu)], exact_mask=[True, True, True])
+    law = na.AdaptiveLaw(G, [na.Gradient(), na.OptimalControlModification(nu)], exact=[True, True, True])
     law.bind({"P": P, "B": b, "A_c": A_c}, {"e"}, m, p)
     assert law._diag_N
     Th = torch.randn(Bn, m, p, generator=g, dtype=F64)
@@ -157,8 +182,8 @@ def test_member_exact_update_decides_the_diagonal_fast_path_once_and_both_paths_
     A2, Q2 = _hurwitz(n, g), _rand_spd(n, g)
     P2 = na.lyapunov_P(A2, Q2)
     B2 = torch.randn(n, 2, generator=g, dtype=F64)
-    law2 = MemberExactLaw(torch.tensor([1e5, 1e6], dtype=F64), [na.Gradient(), na.OptimalControlModification(0.2)],
-                          exact_mask=[True, True])
+    law2 = na.AdaptiveLaw(torch.tensor([1e5, 1e6], dtype=F64), [na.Gradient(), na.OptimalControlModification(0.2)],
+                          exact=[True, True])
     law2.bind({"P": P2, "B": B2, "A_c": A2}, {"e"}, 5, 2)
     assert not law2._diag_N
     Th2 = torch.randn(2, 5, 2, generator=g, dtype=F64)
@@ -296,6 +321,7 @@ def test_phase_margin_of_h_tends_to_zero_for_mrac_and_ninety_degrees_for_nu_one(
 
 
 # ============================================================================ the reproduction
+@pytest.mark.slow  # a reproduction's quick run
 def test_reproduce_quick_exits_zero_and_prints_the_json_shape():
     buf = io.StringIO()
     code = reproduce("nguyen2008", quick=True, as_json=True, progress=False, stream=buf)

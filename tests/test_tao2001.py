@@ -12,7 +12,8 @@ import yaml
 
 from neuroadapt.controllers.tao_backstepping import SmoothModification, TaoBackstepping, f_s
 from neuroadapt.repro import STATUSES, reproduce
-from neuroadapt.repro import tao2001
+from papers_repro.tao2001 import claims as tao2001
+from papers_repro.tao2001.blocks import TaoExampleBackstepping
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 SHEET_IDS = ["C1", "C2", "C3", "C4", "C5", "C6", "C7", "C8", "C9", "C10"]
@@ -98,6 +99,7 @@ def test_closed_form_partials_equal_the_torch_func_recursion(per_member):
         assert rel(ctrl.theta_rate(th, a0["tau"]), ctrl.theta_rate(th, a1["tau"])) < 1e-12
 
 
+@pytest.mark.slow  # over 10 s
 def test_closed_form_and_autodiff_loops_give_the_same_trajectory():
     res = {}
     for mode in ("autodiff", "closed_form"):
@@ -113,9 +115,9 @@ def test_closed_form_partials_need_the_tao_example_plant():
     from neuroadapt.sim import ClosedLoop
     from neuroadapt.controllers.backstepping import SineWithDerivatives
     with pytest.raises(ConfigError):
-        TaoBackstepping(c=[2.0, 2.0, 2.0], Gamma_s=0.2, partials="symbolic")
+        TaoExampleBackstepping(c=[2.0, 2.0, 2.0], Gamma_s=0.2, partials="symbolic")
     plant = SemiStrictFeedbackPlant(3, 2, [0.5, -1.0], lambda t, x: torch.zeros(x.shape[0], 3, 2, dtype=x.dtype))
-    ctrl = TaoBackstepping(c=[2.0, 2.0, 2.0], Gamma_s=0.2, partials="closed_form")
+    ctrl = TaoExampleBackstepping(c=[2.0, 2.0, 2.0], Gamma_s=0.2, partials="closed_form")
     with pytest.raises(BuildError, match="TaoExample"):
         ClosedLoop(plant, ctrl, reference=SineWithDerivatives(1.0, 1.0, order=3))
 
@@ -148,6 +150,20 @@ def test_config_file_matches_the_module_defaults():
         assert [type(a).__name__ for a in loop.actuators] == ["AdaptiveDeadZoneInverse", "DeadZone"]
 
 
+def test_module_constants_are_read_from_the_config_file(tmp_path):
+    with open(tao2001.CONFIG) as fh:
+        cfg = yaml.safe_load(fh)
+    cfg["controller"]["Gamma_s"] = 0.7
+    cfg["actuators"][1]["b_l"] = -0.25
+    cfg["sim"]["dt"] = 5e-4
+    path = tmp_path / "config.yaml"
+    path.write_text(yaml.safe_dump(cfg))
+    D = tao2001.example_settings(str(path))
+    assert D["Gamma_s"] == 0.7 and D["dead_zone"]["b_l"] == -0.25 and D["dt"] == 5e-4
+    assert all(tao2001.DEFAULTS[k] == v for k, v in tao2001.example_settings().items())
+
+
+@pytest.mark.slow  # over 10 s
 def test_adaptive_inverse_lowers_the_wing_rock_mrac_tracking_error_behind_a_dead_zone():
     out = tao2001.run_wing_rock(T=10.0, dt=2e-3, configs=("dead zone, no inverse", "dead zone, adaptive inverse",
                                                          "dead zone, exact inverse"))
@@ -169,6 +185,7 @@ def quick(tmp_path_factory):
     return code, buf.getvalue(), str(out), time.process_time() - tic
 
 
+@pytest.mark.slow  # a reproduction's quick run
 def test_quick_reproduction_exits_zero_with_the_json_contract(quick):
     code, text, out, cpu = quick
     assert code == 0, text

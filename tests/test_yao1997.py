@@ -8,7 +8,7 @@ import pytest
 import yaml
 
 from neuroadapt.repro import STATUSES, reproduce
-from neuroadapt.repro import yao1997
+from papers_repro.yao1997 import claims as yao1997
 
 SHEET_IDS = ["N1", "N2", "N3", "N4", "N5", "N6", "N7", "S1", "S2", "S3", "S4", "S5",
              "L1", "L2", "L3", "L4", "L5", "L6", "T1", "T2", "T3"]
@@ -24,6 +24,7 @@ def quick(tmp_path_factory):
     return code, buf.getvalue(), str(out), time.process_time() - tic
 
 
+@pytest.mark.slow  # a reproduction's quick run
 def test_quick_reproduction_exits_zero_with_the_json_contract(quick):
     code, text, out, wall = quick
     assert code == 0, text
@@ -40,6 +41,7 @@ def test_quick_reproduction_exits_zero_with_the_json_contract(quick):
     assert wall < 90, f"quick mode took {wall:.1f} CPU s"
 
 
+@pytest.mark.slow  # a reproduction's quick run
 def test_quick_reproduction_writes_the_nine_figure_analogs_and_results(quick):
     code, text, out, wall = quick
     figs = sorted(os.listdir(os.path.join(out, "figures")))
@@ -66,6 +68,19 @@ def test_config_file_matches_the_module_defaults():
     assert r["amplitude"] == D["yd_amplitude"] and abs(r["omega"] - D["yd_omega"]) < 1e-15
     assert s["T"] == D["T"] and s["dt_quick"] == D["dt_quick"] and s["dt_full"] == D["dt_full"]
     assert s["dt_series"] == D["dt_series"]
+
+
+def test_module_constants_are_read_from_the_config_file(tmp_path):
+    with open(yao1997.CONFIG) as fh:
+        cfg = yaml.safe_load(fh)
+    cfg["controller"]["Gamma"] = [1.0, 2.0]
+    cfg["plant"]["d_cases"] = [0.5]
+    cfg["controller"]["projection"]["theta_min"] = [-9.0, -8.0]
+    path = tmp_path / "config.yaml"
+    path.write_text(yaml.safe_dump(cfg))
+    D = yao1997.example_settings(str(path))
+    assert D["Gamma"] == [1.0, 2.0] and D["d_cases"] == [0.5] and D["theta_min"] == [-9.0, -8.0]
+    assert yao1997.example_settings() == yao1997.DEFAULTS
 
 
 @pytest.mark.parametrize("tag,d", [("0", 0.0), ("0p02", 0.02), ("2", 2.0)])

@@ -14,7 +14,9 @@ import os
 import sys
 import time
 
-from neuroadapt.repro import reproduce
+sys.path.insert(0, os.path.join(os.path.dirname(os.path.abspath(__file__)), "..", ".."))  # this checkout's packages
+
+from neuroadapt.repro import reproduce  # noqa: E402
 
 if __name__ == "__main__":
     ap = argparse.ArgumentParser(description=__doc__)
@@ -29,7 +31,7 @@ if __name__ == "__main__":
         from dataclasses import asdict
 
         from neuroadapt.repro import format_table
-        from neuroadapt.repro.tao2001 import claims_from_results
+        from papers_repro.tao2001.claims import claims_from_results
         claims = claims_from_results(args.from_results)
         print("tao2001 (full mode, from per-experiment results)")
         print(format_table(claims))

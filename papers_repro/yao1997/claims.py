@@ -18,46 +18,43 @@ minus the tracked trajectory, which is the output of the filter (33)); nothing i
 """
 from __future__ import annotations
 
-import json
 import math
 import os
-import sys
 import time
 from typing import Dict, List, Optional
 
 import numpy as np
 import torch
+import yaml
 
-from ..controllers.backstepping import KAPPA, BacksteppingARC, SineWithDerivatives
-from ..estimators import SmoothBoxProjection
-from ..plants.strict_feedback import YaoTomizukaExample
-from ..sim import ClosedLoop
-from . import Claim, verdict
+from neuroadapt.controllers.backstepping import KAPPA, BacksteppingARC, SineWithDerivatives
+from neuroadapt.estimators import SmoothBoxProjection
+from neuroadapt.repro import Claim, verdict
+from neuroadapt.repro.support import figure, log, save_figure, write_json
+from neuroadapt.sim import ClosedLoop
+
+from .blocks import YaoTomizukaExample
 
 #: the example of sheet §5.2 (the same numbers as papers_repro/yao1997/config.yaml)
-DEFAULTS = {
-    "theta": [-2.0, -3.0],
-    "theta_min": [-3.0, -4.0],
-    "theta_max": [0.0, 0.0],
-    "eps_theta": [1.0, 1.0],
-    "delta_bound": [2.0, 2.0],
-    "r1": 2.0,
-    "r2": 3.0,
-    "k": [5.0, 5.0],
-    "eps": [0.5, 1.0],
-    "w": [1.0, 0.5],
-    "Gamma": [500000.0, 150000.0],
-    "beta": [80.0, 1600.0],
-    "theta0": [0.0, 0.0],
-    "x0": [0.0, 0.0],
-    "yd_amplitude": 0.1,
-    "yd_omega": 0.5 * math.pi,
-    "T": 4.0,
-    "d_cases": [0.0, 0.02, 2.0],
-    "dt_quick": 2e-3,
-    "dt_full": 1e-4,
-    "dt_series": [2e-3, 1e-3, 5e-4, 1e-4],
-}
+#: the paper's example as an experiment file (the plant, y_d, the controller and the steps)
+CONFIG = os.path.join(os.path.dirname(os.path.abspath(__file__)), "config.yaml")
+
+
+def example_settings(path: str = CONFIG) -> dict:
+    """The example's constants as the experiments name them, read from the experiment file ``path``."""
+    with open(path) as fh:
+        cfg = yaml.safe_load(fh)
+    p, r, c, s = cfg["plant"], cfg["reference"], cfg["controller"], cfg["sim"]
+    proj = c["projection"]
+    return {"theta": p["theta"], "theta_min": proj["theta_min"], "theta_max": proj["theta_max"],
+            "eps_theta": proj["eps"], "delta_bound": c["delta_bound"], "r1": p["r1"], "r2": p["r2"],
+            "k": c["k"], "eps": c["eps"], "w": c["w"], "Gamma": c["Gamma"], "beta": c["beta"],
+            "theta0": c["theta0"], "x0": p["x0"], "yd_amplitude": r["amplitude"], "yd_omega": r["omega"],
+            "T": s["T"], "d_cases": p["d_cases"], "dt_quick": s["dt_quick"], "dt_full": s["dt_full"],
+            "dt_series": s["dt_series"]}
+
+
+DEFAULTS = example_settings()
 
 MODES = ("ARC", "DRC", "AC")
 #: guaranteed bound of Theorem 1(a) for the example: κ ε_V / (2 k_V)
@@ -65,8 +62,7 @@ VS_BOUND = KAPPA * (1.0 * 0.5 + 0.5 * 1.0) / (2 * 5.0)
 
 
 def _log(progress: bool, msg: str) -> None:
-    if progress:
-        print(f"[yao1997] {msg}", file=sys.stderr, flush=True)
+    log("yao1997", progress, msg)
 
 
 # ------------------------------------------------------------------------------------------ building
@@ -303,11 +299,6 @@ def judge(met: Dict[str, dict], quick: bool, extra: Optional[dict] = None) -> Li
 # ------------------------------------------------------------------------------------------ figures
 def figures(run: Dict[str, np.ndarray], members: List[dict], out_dir: str) -> List[str]:
     """The analogs of the paper's Figs. 1–9 (PNG) under ``out_dir/figures``."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
     fdir = os.path.join(out_dir, "figures")
     os.makedirs(fdir, exist_ok=True)
     idx = _index(members)
@@ -318,7 +309,7 @@ def figures(run: Dict[str, np.ndarray], members: List[dict], out_dir: str) -> Li
         tag = f"{d:g}".replace(".", "p")
         fig_no = 3 * ci + 1
         # z1
-        fig, ax = plt.subplots(figsize=(6.4, 3.6))
+        fig, ax = figure(figsize=(6.4, 3.6))
         for c in MODES:
             ax.plot(t, run["z1"][:, idx[f"{c}, d={d:g}"]], label=c, lw=1.0, **styles[c])
         ax.set_xlabel("t (s)")
@@ -328,11 +319,10 @@ def figures(run: Dict[str, np.ndarray], members: List[dict], out_dir: str) -> Li
         ax.grid(alpha=0.3)
         p = os.path.join(fdir, f"fig{fig_no}_z1_d{tag}.png")
         fig.tight_layout()
-        fig.savefig(p, dpi=110)
-        plt.close(fig)
+        save_figure(fig, p, dpi=110)
         paths.append(p)
         # estimates
-        fig, axs = plt.subplots(1, 2, figsize=(9.6, 3.6))
+        fig, axs = figure(1, 2, figsize=(9.6, 3.6))
         for c, col in (("ARC", "C0"), ("AC", "C2")):
             b = idx[f"{c}, d={d:g}"]
             for j, ls in ((0, "-"), (1, "--")):
@@ -349,11 +339,10 @@ def figures(run: Dict[str, np.ndarray], members: List[dict], out_dir: str) -> Li
         fig.suptitle(f"Fig. {fig_no + 1} analog: estimates, d1 = d2 = {d:g} (true θ dotted)")
         p = os.path.join(fdir, f"fig{fig_no + 1}_estimates_d{tag}.png")
         fig.tight_layout()
-        fig.savefig(p, dpi=110)
-        plt.close(fig)
+        save_figure(fig, p, dpi=110)
         paths.append(p)
         # control input
-        fig, ax = plt.subplots(figsize=(6.4, 3.6))
+        fig, ax = figure(figsize=(6.4, 3.6))
         shown = ("ARC", "DRC") if d == 2.0 else MODES
         sel = t <= 0.8 + 1e-12 if d == 0.0 else slice(None)
         for c in shown:
@@ -368,8 +357,7 @@ def figures(run: Dict[str, np.ndarray], members: List[dict], out_dir: str) -> Li
         ax.grid(alpha=0.3)
         p = os.path.join(fdir, f"fig{fig_no + 2}_u_d{tag}.png")
         fig.tight_layout()
-        fig.savefig(p, dpi=110)
-        plt.close(fig)
+        save_figure(fig, p, dpi=110)
         paths.append(p)
     return paths
 
@@ -478,8 +466,5 @@ def run(quick: bool = True, out_dir: Optional[str] = None, progress: bool = Fals
         figures(main, members, out_dir)
         rdir = os.path.join(out_dir, "results")
         os.makedirs(rdir, exist_ok=True)
-        tmp = os.path.join(rdir, f"yao1997_{results['mode']}.json.tmp")
-        with open(tmp, "w") as fh:
-            json.dump(results, fh, indent=1, default=float)
-        os.replace(tmp, os.path.join(rdir, f"yao1997_{results['mode']}.json"))
+        write_json(os.path.join(rdir, f"yao1997_{results['mode']}.json"), results)
     return claims

@@ -11,13 +11,13 @@ plants and the reactor controller exist but no reactor/bearing claim is judged i
 
 Quick mode judges items 1, 2 (on a 60 s run), 8 (on the first 60 s), 9 (5 s), X and the
 observer; the window items 3–7 are FULL ONLY.  Full mode runs the 220- and 366-minute friction
-runs at dt = 1 ms with the scalar RK4 kernel (:mod:`neuroadapt.repro._friction_kernel`), compiled
-by numba when installed (about 10 s per 220-minute run); without numba the long runs are not
-attempted (hours in plain Python) and their claims stay FULL ONLY with that reason.
+runs at dt = 1 ms with the scalar RK4 kernel (:mod:`papers_repro.annaswamy2001.friction_kernel`), compiled
+by numba (about 10 s per 220-minute run).  Without numba a full run stops before it starts, naming
+the extra to install (``pip install -e ".[fast]"``), unless ``NEUROADAPT_NO_NUMBA=1`` asks for the
+plain-Python kernel (hours); it never answers FULL ONLY.
 """
 from __future__ import annotations
 
-import json
 import math
 import os
 import time
@@ -26,8 +26,10 @@ from typing import Dict, List, Optional
 import numpy as np
 import torch
 
-from . import Claim, verdict
-from . import _friction_kernel as K
+from neuroadapt.repro import Claim, verdict
+from neuroadapt.repro.support import figure, log, save_figure, write_json
+
+from . import friction_kernel as K
 
 TH_MIN, TH_MAX = 400.0, 1.0e4
 THETA_TRUE = 1.0 / 0.018 ** 2
@@ -41,16 +43,15 @@ def _fmt(x, d=3):
     return f"{x:.{d}g}"
 
 
-def _log(progress, msg):
-    if progress:
-        print(f"[annaswamy2001] {msg}", flush=True)
+def _log(progress: bool, msg: str) -> None:
+    log("annaswamy2001", progress, msg)
 
 
 # ====================================================================== claim 1
 
 def claim1(quick: bool) -> Claim:
     """Min–max solver against the brute-force oracle (sheet §5 item 1)."""
-    from ..laws.minmax import brute_force_minmax, concave_cover, lemma31, max_J
+    from neuroadapt.laws.minmax import brute_force_minmax, concave_cover, lemma31, max_J
 
     rng = np.random.default_rng(2001)
     n = 40 if quick else 200
@@ -170,11 +171,11 @@ def _swap_claim(T: float) -> Claim:
 
 def _cross_check() -> Claim:
     """Kernel vs the ClosedLoop of StribeckMassSigned + StribeckNLPController (every mode, both signs)."""
-    from ..controllers.nlp_adaptive import StribeckNLPController
-    from ..plants.nlp_plants import StribeckMassSigned
-    from ..reference.commands import Sine
-    from ..reference.model import ReferenceModel
-    from ..sim import ClosedLoop
+    from .blocks import StribeckNLPController
+    from neuroadapt.plants.nlp_plants import StribeckMassSigned
+    from neuroadapt.reference.commands import Sine
+    from neuroadapt.reference.model import ReferenceModel
+    from neuroadapt.sim import ClosedLoop
 
     worst = 0.0
     sF = [-1.0, 1.0]
@@ -267,17 +268,13 @@ def _window_claims(R: Dict[str, Dict[str, dict]], T1: float, T3: float) -> List[
 
 
 def _figures(R, out_dir: str):
-    import matplotlib
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
     fig_dir = os.path.join(out_dir, "figures")
     os.makedirs(fig_dir, exist_ok=True)
     names = {"sim1": "fig9_5_sim1_minmax", "sim2": "fig9_6_sim2_linear", "sim3": "fig9_7_sim3_sqrt"}
     for sim, fname in names.items():
         for tag in SIGNS:
             r = R[sim][tag]
-            fig, ax = plt.subplots(3, 2, figsize=(10, 7), sharex="col")
+            fig, ax = figure(3, 2, figsize=(10, 7), sharex="col")
             for c in range(2):
                 rec = r["rec"][c]
                 if rec.shape[0] == 0:
@@ -290,8 +287,7 @@ def _figures(R, out_dir: str):
                 ax[2, c].set_xlabel("t (min)")
             fig.suptitle(f"{sim} ({tag} friction sign): first 6 min and final window")
             fig.tight_layout()
-            fig.savefig(os.path.join(fig_dir, f"{fname}_{tag}.png"), dpi=110)
-            plt.close(fig)
+            save_figure(fig, os.path.join(fig_dir, f"{fname}_{tag}.png"), dpi=110)
 
 
 def friction_claims(quick: bool, progress: bool, out_dir: Optional[str], timing: dict) -> List[Claim]:
@@ -314,14 +310,6 @@ def friction_claims(quick: bool, progress: bool, out_dir: Optional[str], timing:
                                  f"{base[t]['windows'][0]['max_e']:.2g}" for t in SIGNS), "INFO"))
         C.append(_cross_check())
         timing["friction_s"] = time.perf_counter() - tic
-        return C
-
-    if not K.HAVE_NUMBA:
-        reason = "full friction runs need numba (pip install numba): plain Python takes ~8 min per 220-min run"
-        for tag in ("2-phys", "2-printed", "3", "4-phys", "4-printed", "5", "6-phys", "6-printed", "7", "8"):
-            C.append(Claim(tag, "friction run statistics", "sheet §5", reason, "FULL ONLY"))
-        C.append(_swap_claim(5.0))
-        C.append(_cross_check())
         return C
 
     T1, T3 = 220 * MIN, 366 * MIN
@@ -349,8 +337,7 @@ def friction_claims(quick: bool, progress: bool, out_dir: Optional[str], timing:
         _figures(R, out_dir)
         summ = {sim: {tag: {"windows": r["windows"], "final_state": r["y"].tolist(), "lyap": r["lyap"]}
                       for tag, r in d.items()} for sim, d in R.items()}
-        with open(os.path.join(out_dir, "friction_full.json"), "w") as fh:
-            json.dump(summ, fh, indent=1, default=float)
+        write_json(os.path.join(out_dir, "friction_full.json"), summ)
     return C
 
 
@@ -369,11 +356,11 @@ def observer_coeffs(p):
 
 
 def observer_claims(quick: bool) -> List[Claim]:
-    from ..controllers.base import Controller
-    from ..observers.nlp_adaptive_observer import NLPAdaptiveObserver
-    from ..plants.nlp_plants import SecondOrderNLPPlant
-    from ..reference.commands import SumOfSines
-    from ..sim import ClosedLoop
+    from neuroadapt.controllers.base import Controller
+    from neuroadapt.observers.nlp_adaptive_observer import NLPAdaptiveObserver
+    from neuroadapt.plants.nlp_plants import SecondOrderNLPPlant
+    from neuroadapt.reference.commands import SumOfSines
+    from neuroadapt.sim import ClosedLoop
 
     class _OpenLoop(Controller):
         def output(self, t, s, sig):
@@ -418,9 +405,9 @@ def reactor_claims(quick: bool) -> List[Claim]:
                       "full mode only (about 10 s: a grid LP at every RK4 stage), outside the quick budget", "FULL ONLY"),
                 Claim("R2", "reactor: final-25 % max|e_c| of min–max below the linear-adaptive controller's (ours)",
                       "chapter: min–max beat linear adaptive", "needs the full run", "FULL ONLY")]
-    from ..controllers.nlp_adaptive import ReactorNLPController
-    from ..plants.nlp_plants import StirredTankReactor
-    from ..sim import ClosedLoop
+    from .blocks import ReactorNLPController
+    from neuroadapt.plants.nlp_plants import StirredTankReactor
+    from neuroadapt.sim import ClosedLoop
 
     res = {}
     for mode in ("minmax", "linear"):
@@ -448,6 +435,8 @@ def reactor_claims(quick: bool) -> List[Claim]:
 
 def run(quick: bool = True, out_dir: Optional[str] = None, progress: bool = False) -> List[Claim]:
     """Run the reproduction; returns the claims (sheet §5 ids, plus X, O1–O2 and the wall time T)."""
+    if not quick:
+        K.check_full_runs()  # before anything runs: a full run without numba stops here or is asked for
     torch.set_num_threads(1)
     timing: Dict[str, float] = {}
     tic = time.perf_counter()
@@ -468,7 +457,5 @@ def run(quick: bool = True, out_dir: Optional[str] = None, progress: bool = Fals
     claims.append(Claim("T", "wall time", "—", ", ".join(f"{k} {v:.1f}" for k, v in timing.items())
                         + f"; numba {'on' if K.HAVE_NUMBA else 'off'}", "INFO"))
     if out_dir:
-        os.makedirs(out_dir, exist_ok=True)
-        with open(os.path.join(out_dir, "claims.json"), "w") as fh:
-            json.dump([c.__dict__ for c in claims], fh, indent=1)
+        write_json(os.path.join(out_dir, "claims.json"), [c.__dict__ for c in claims])
     return claims
