@@ -6,7 +6,8 @@ user's own block plugs in with no edit to neuroadapt.
 
 Configs are code: naming a module imports it (running its top level).  What an import path may
 name is limited: a subclass of the kind's base class (:data:`BASES`: ``Plant``, ``Approximator``,
-``LawTerm``, ``Projection``, ``Controller``, ``Command``, ``Block``) or a class or factory registered
+``LawTerm``, ``Projection``, ``Controller``, ``Command``, ``Block``; for a block nested in another one also
+``torch.nn.Module`` and ``EstimateMap``) or a class or factory registered
 with :func:`register`; anything else (``os:system``, ``builtins:eval``) is refused before it is
 called.  Relative paths (``.mod:Name``) and empty parts (``:Name``, ``mod:``) are refused too.
 
@@ -97,22 +98,35 @@ def _base(kind: str):
     return getattr(importlib.import_module(mod), name)
 
 
-def lookup(kind: str, name: str, field: str = "type") -> Callable:
+def lookup(kind: str, name: str, field: str = "type", nested: bool = False) -> Callable:
     """The class or factory registered as ``name``, or imported from ``"module:attr"`` (only a subclass of
-    the kind's base class or a registered entry; see the module docstring)."""
+    the kind's base class or a registered entry; see the module docstring).
+
+    ``nested``: the spec is a parameter of another block (an observer of a bank, a controller's estimate
+    map), whose kind the config does not say: an import path may then name a subclass of any kind's base
+    class, of ``torch.nn.Module`` or of ``EstimateMap``, or an entry registered under any kind.
+    """
     if not isinstance(name, str):
         raise ConfigError(field, f"expected a type name (string), got {str(name)[:80]!r}")
     if ":" in name:
         obj = import_path(name, field)
         _load_builtins()
-        if any(obj is e for e in _REGISTRY[kind].values()):
+        kinds = KINDS if nested else (kind,)
+        if any(obj is e for k in kinds for e in _REGISTRY[k].values()):
             return obj
-        base = _base(kind)
-        if inspect.isclass(obj) and issubclass(obj, base):
+        bases = tuple({_base(k) for k in kinds})
+        if nested:
+            import torch
+
+            from .estimators.maps import EstimateMap
+
+            bases += (torch.nn.Module, EstimateMap)
+        if inspect.isclass(obj) and issubclass(obj, bases):
             return obj
         what = f"class {obj.__name__}" if inspect.isclass(obj) else f"{type(obj).__name__} {name!r}"
-        raise ConfigError(field, f"{name!r} names a {what}, not a subclass of {base.__name__} or a registered "
-                                 f"{kind} factory; refusing to call it")
+        want = " or ".join(sorted(b.__name__ for b in bases))
+        raise ConfigError(field, f"{name!r} names a {what}, not a subclass of {want} or a registered "
+                                 f"{'block' if nested else kind} factory; refusing to call it")
     _load_builtins()
     table = _REGISTRY[kind]
     if name not in table:

@@ -260,7 +260,7 @@ def _as_mapping(spec, path: str, shorthand_type: bool = False) -> dict:
     return dict(spec)
 
 
-def _resolve_block(kind: str, spec, path: str, injected: Tuple[str, ...] = ()) -> dict:
+def _resolve_block(kind: str, spec, path: str, injected: Tuple[str, ...] = (), nested: bool = False) -> dict:
     """Check a block spec against its constructor and fill in the defaults."""
     spec = _as_mapping(spec, path, shorthand_type=True)
     if "type" not in spec:
@@ -268,7 +268,7 @@ def _resolve_block(kind: str, spec, path: str, injected: Tuple[str, ...] = ()) -
         raise ConfigError(f"{path}.type", f"missing; known {kind} types: {known or 'none registered'} "
                                           f"(or an import path 'module:Name')")
     tname = spec["type"]
-    obj = registry.lookup(kind, tname, field=f"{path}.type")
+    obj = registry.lookup(kind, tname, field=f"{path}.type", nested=nested)
     params, var_kw = _signature(obj)
     hints = _hints(obj)
     out = {"type": tname}
@@ -288,7 +288,7 @@ def _resolve_block(kind: str, spec, path: str, injected: Tuple[str, ...] = ()) -
         ann = hints.get(name, p.annotation)
         if name in spec and _nested(spec[name]) and _ann_kind(ann) is None:
             out[name] = _map_nested(spec[name], f"{path}.{name}",
-                                    lambda v, f: _resolve_block(kind, v, f, injected))
+                                    lambda v, f: _resolve_block(kind, v, f, injected, nested=True))
         elif name in spec:
             _check_numbers(f"{path}.{name}", spec[name])
             check_value(f"{path}.{name}", spec[name], ann, p.default)
@@ -607,10 +607,10 @@ def _reraise(exc: ConfigError, path: str, params) -> ConfigError:
     return ConfigError(path, f"{field}: {msg}")
 
 
-def _construct(kind: str, spec: dict, path: str, inject: Optional[dict] = None):
+def _construct(kind: str, spec: dict, path: str, inject: Optional[dict] = None, nested: bool = False):
     """Build one block from its resolved spec."""
     inject = inject or {}
-    obj = registry.lookup(kind, spec["type"], field=f"{path}.type")
+    obj = registry.lookup(kind, spec["type"], field=f"{path}.type", nested=nested)
     params, _ = _signature(obj)
     hints = _hints(obj)
     kwargs = {}
@@ -622,7 +622,7 @@ def _construct(kind: str, spec: dict, path: str, inject: Optional[dict] = None):
                                                                    or k == "fn"):
             v = import_object(v, f"{path}.{k}")
         elif _nested(v) and (p is None or _ann_kind(p.annotation) is None):
-            v = _map_nested(v, f"{path}.{k}", lambda sv, f: _construct(kind, sv, f, inject))
+            v = _map_nested(v, f"{path}.{k}", lambda sv, f: _construct(kind, sv, f, inject, nested=True))
         kwargs[k] = copy.deepcopy(v) if not callable(v) and not _holds_module(v) else v
     for k, v in inject.items():
         if k in params:

@@ -213,6 +213,8 @@ class AdaptiveLaw:
         ``batch`` entries; called by the loop before a run of ``batch`` members."""
         if self.gamma_kind in ("member", "member_matrix") and self.Gamma.shape[0] not in (1, batch):
             raise ConfigError("law.Gamma", f"has {self.Gamma.shape[0]} per-member values but the batch is {batch}")
+        if self.member_exact is not None and self.member_exact.numel() not in (1, batch):
+            raise ConfigError("law.exact", f"has {self.member_exact.numel()} per-member flags but the batch is {batch}")
         for i, t in enumerate(self.terms):
             for name, v in vars(t).items():
                 if isinstance(v, Tensor) and v.ndim == 3 and v.shape[1:] == (1, 1) and v.shape[0] not in (1, batch):
