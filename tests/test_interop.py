@@ -189,8 +189,9 @@ def test_metrics_frame_has_one_row_per_member_and_parameter_columns(demo):
     assert f["nu"].tolist() == [0.0, 0.02] and f["Gamma"].tolist() == [1e4, 1e4]
     for k in ("rms_error", "max_control", "diverged"):
         assert f[k].tolist() == metrics[k]
-    carried = res.metrics_frame(dict(metrics, params={"law": {"nu": [0.0, 0.02]}}))
-    assert carried["law.nu"].tolist() == [0.0, 0.02]
+    # the per-member values `neuroadapt run` records in its metrics (member_params) become columns
+    carried = res.metrics_frame(dict(metrics, member_params={"law.terms[1].nu": [0.0, 0.02]}))
+    assert carried["law.terms[1].nu"].tolist() == [0.0, 0.02]
     assert res.metrics_frame()["rms_error"].tolist() == pytest.approx(res.metrics()["rms_error"])
     with pytest.raises(ConfigError, match="params.nu"):
         res.metrics_frame(metrics, params={"nu": [1.0, 2.0, 3.0]})

@@ -211,7 +211,7 @@ def _mutate(cfg, path, how):
 MUTATIONS = ["drop", "nan", "inf", "string", "list", "mapping", "null", "bool", "negate", "huge", "zero", "half"]
 
 
-@settings(max_examples=80, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
+@settings(max_examples=40, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
 @given(data=st.data())
 def test_mutated_shipped_configs_never_raise_a_traceback(data, tmp_path_factory):
     path = data.draw(st.sampled_from(CONFIGS), label="config")

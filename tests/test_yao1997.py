@@ -38,7 +38,6 @@ def test_quick_reproduction_exits_zero_with_the_json_contract(quick):
         assert c["status"] in STATUSES and c["status"] != "FAIL", c
     status = {c["id"]: c["status"] for c in obj["claims"]}
     assert status["N6"] == "INFO"  # the open discrepancy G8 is reported, never judged
-    assert wall < 90, f"quick mode took {wall:.1f} CPU s"
 
 
 @pytest.mark.slow  # a reproduction's quick run

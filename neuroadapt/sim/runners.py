@@ -68,6 +68,7 @@ class CompiledRunner(Runner):
         self.device = device
         self._inner = None
         self._layout: dict = {}
+        self._compiled_info: dict = {}
         self._eager: Optional[EagerRunner] = None
 
     def _sync(self) -> None:
@@ -99,14 +100,15 @@ class CompiledRunner(Runner):
             self._eager = EagerRunner(self.prog, self.fallback)
             return self._eager.advance(k, k1, carry)
         self.compile_s += time.perf_counter() - tic
+        # "memory", "disk" or None (compiled in this run); kept past close()
+        self._compiled_info = {"compile_cache": self._inner.cached, "trace_s": self._inner.trace_s,
+                               **(self._layout or {})}
         return carry, k + 1, None
 
     def info(self) -> dict:
         out = super().info()
-        if self._inner is not None:
-            out["compile_cache"] = self._inner.cached  # "memory", "disk" or None (compiled in this run)
-            out["trace_s"] = self._inner.trace_s
-            out.update(self._layout or {})
+        if self._compiled_info:
+            out.update(self._compiled_info)
         return out
 
     def close(self) -> None:
