@@ -89,8 +89,40 @@ def metrics_document(metrics: dict, result, cfg: dict) -> dict:
         "diverged_count": int(np.sum(result.diverged)),
         "notes": list(result.info.get("notes") or []),
         "neuroadapt_version": __version__,
+        **provenance(cfg, result),
     })
     return doc
+
+
+def provenance(cfg: dict, result) -> dict:
+    """Where a run's numbers come from: versions, engine, compile time and cache hit, dtype, device, host,
+    the resolved config's SHA-256 and the seeds the config sets (``metrics.json`` ``info``)."""
+    import hashlib
+    import platform
+    import socket
+
+    import torch
+
+    seeds = {}
+
+    def walk(v, path):
+        if isinstance(v, dict):
+            for k, x in v.items():
+                walk(x, f"{path}.{k}" if path else k)
+        elif isinstance(v, list):
+            for i, x in enumerate(v):
+                walk(x, f"{path}[{i}]")
+        elif "seed" in path.rsplit(".", 1)[-1] and isinstance(v, int) and not isinstance(v, bool):
+            seeds[path] = v
+
+    walk(cfg, "")
+    info = result.info
+    return {"versions": {"neuroadapt": __import__("neuroadapt").__version__, "torch": torch.__version__,
+                         "numpy": np.__version__, "python": platform.python_version()},
+            "compile_s": float(info.get("compile_s", 0.0)), "compile_cache": info.get("compile_cache"),
+            "fallback": info.get("fallback"), "dtype": str(cfg["sim"].get("dtype", "float64")),
+            "device": str(cfg["sim"].get("device", "cpu")), "host": socket.gethostname(),
+            "config_sha256": hashlib.sha256(_cfg.dump(cfg).encode("utf-8")).hexdigest(), "seeds": seeds}
 
 
 # ---------------------------------------------------------------------------- output directory

@@ -269,3 +269,38 @@ def test_every_mutation_of_an_observer_section_is_a_result_or_one_line(name, tmp
             assert rc in (0, 1, 2) and "Traceback" not in err.getvalue(), (target, how, err.getvalue())
             if rc == 2:
                 assert len(lines) == 1, (target, how, lines)
+
+
+def test_metrics_json_records_provenance(tmp_path):
+    import hashlib
+    import socket
+
+    import torch
+
+    cfg = _short(os.path.join(ROOT, "configs", "wingrock_sigma.yaml"), T=0.2)
+    run_to_dir(cfg, tmp_path / "o", figures=False, progress=False)
+    info = json.loads((tmp_path / "o" / "metrics.json").read_text())["info"]
+    assert info["versions"]["torch"] == torch.__version__ and info["versions"]["numpy"] == np.__version__
+    assert info["engine"] == "eager" and info["dtype"] == "float64" and info["device"] == "cpu"
+    assert info["host"] == socket.gethostname()
+    text = (tmp_path / "o" / "config.yaml").read_text(encoding="utf-8")
+    assert info["config_sha256"] == hashlib.sha256(text.encode("utf-8")).hexdigest()
+
+
+def test_trajectory_files_carry_a_format_version_that_load_checks(tmp_path):
+    from neuroadapt.errors import ConfigError
+    from neuroadapt.sim.trajectory import FORMAT_VERSION, Trajectory
+
+    _, res, _ = execute(_short(os.path.join(ROOT, "configs", "wingrock_sigma.yaml"), T=0.05), progress=False)
+    path = str(tmp_path / "t.npz")
+    res.trajectory.save(path)
+    back = Trajectory.load(path)
+    assert back.meta["format_version"] == FORMAT_VERSION
+    newer = Trajectory(back.t, {k: back[k] for k in back.signals}, dict(back.meta))
+    newer.meta["format_version"] = FORMAT_VERSION + 1
+    # written by hand as a newer neuroadapt would: save() stamps the current version, so patch the array
+    arrays = dict(np.load(path, allow_pickle=False))
+    arrays["__meta__"] = np.array(json.dumps(newer.meta))
+    np.savez(str(tmp_path / "n.npz"), **arrays)
+    with pytest.raises(ConfigError, match="format version"):
+        Trajectory.load(str(tmp_path / "n.npz"))

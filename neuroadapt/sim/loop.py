@@ -52,7 +52,7 @@ from .engine import ACC_NAMES, REASONS, RunPlan, StepProgram, compile_available,
 from .recorder import make_recorder
 from .runners import make_runner
 from .spec import EngineOptions, Recording, SimSpec, show, spec_fields
-from .trajectory import Trajectory
+from .trajectory import FORMAT_VERSION, Trajectory
 
 Tensor = torch.Tensor
 #: Per-member states larger than this are recorded as their Frobenius norm unless asked for by name.
@@ -772,7 +772,8 @@ class ClosedLoop:
                 for key, slot, name, *_ in self.cont + self.disc:
                     final_state[key] = per[slot][name].clone()
 
-                meta = {"dt": dt, "record_every": record_every, "batch": B, "method": method, "T": T,
+                meta = {"format_version": FORMAT_VERSION, "dt": dt, "record_every": record_every, "batch": B,
+                        "method": method, "T": T,
                         "control_period": control_period, "held": held,
                         "delay_steps": d_steps.cpu().tolist() if delay is not None else None,
                         "engine": runner.engine, "dtype": str(dtype).replace("torch.", ""), "device": str(device)}

@@ -41,6 +41,20 @@ class LazySignals(Mapping):
         return len(self._names)
 
 
+#: Version of the trajectory file layout (``t``, ``sig/<name>``, ``__meta__``); files without one are version 1.
+FORMAT_VERSION = 1
+
+
+def _check_format(meta: dict, path) -> None:
+    """Refuse a file written in a newer layout than this version reads."""
+    from ..errors import ConfigError
+
+    v = meta.get("format_version", 1)
+    if not isinstance(v, int) or v > FORMAT_VERSION:
+        raise ConfigError("trajectory", f"{path} has format version {v!r}; this neuroadapt reads versions up to "
+                                        f"{FORMAT_VERSION} (upgrade neuroadapt to read it)")
+
+
 @dataclass
 class Trajectory:
     """A decimated record of a batched run.
@@ -120,8 +134,10 @@ class Trajectory:
         return Trajectory(self.t, {k: self.signals[k][:, b:b + 1] for k in self.signals}, dict(self.meta, batch=1))
 
     def save(self, path: str) -> None:
-        """Write an ``.npz`` file (signals under their names, meta as JSON)."""
-        arrays = {"t": self.t, "__meta__": np.array(json.dumps(self.meta, default=str))}
+        """Write an ``.npz`` file (signals under their names, meta as JSON with the file format version
+        :data:`FORMAT_VERSION`)."""
+        meta = dict(self.meta, format_version=FORMAT_VERSION)
+        arrays = {"t": self.t, "__meta__": np.array(json.dumps(meta, default=str))}
         arrays.update({f"sig/{k}": self.signals[k] for k in self.signals})
         tmp = f"{path}.tmp.npz"
         np.savez_compressed(tmp, **arrays)
@@ -162,5 +178,6 @@ class Trajectory:
             with np.load(path, allow_pickle=False) as z:
                 return z["sig/" + name]
 
+        _check_format(meta, path)
         n = meta.get("n_samples")
         return cls(t if n is None else t[:n], LazySignals(path, names, read_npz), meta)
