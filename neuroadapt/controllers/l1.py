@@ -30,14 +30,14 @@ from typing import Optional, Sequence
 import numpy as np
 import torch
 
-from .._validate import as_tensor, check_hurwitz, positive
+from .._validate import as_tensor, positive
 from ..approximators.base import Approximator
-from ..errors import BuildError, ConfigError
+from ..errors import ConfigError
 from ..laws.base import AdaptiveLaw
 from ..registry import register
 from ..sim.block import StateDecl
 from .base import Controller
-from .linear import lyapunov_P, model_matching_gains
+from .linear import model_matching
 
 
 def filter_realization(num: Sequence[float], den: Sequence[float], field: str = "controller.C_den"):
@@ -133,34 +133,18 @@ class L1Adaptive(Controller):
         return self.law.has_stiff or self.law.projection is not None
 
     def bind(self, loop):
-        plant, ref = loop.plant, loop.ref_model
-        if ref is None or not hasattr(ref, "A_m"):
-            raise BuildError("controller (l1) needs a reference model with A_m, B_m (config key 'ref_model')")
-        A, B = plant.nominal_linear_model()
-        A_m, B_m = ref.A_m, ref.B_m
-        n, p = B.shape
-        if A_m.shape[0] != n:
-            raise BuildError(f"ref_model.A_m is {tuple(A_m.shape)} but the plant has {n} states")
+        plant = loop.plant
+        mm = model_matching(loop, "l1", self._K_x, self._K_r, self._Q)
+        n, p = mm.B.shape
         if self.network.n_inputs != n:
             raise ConfigError("network", f"network input size {self.network.n_inputs} != plant state size {n}")
-        check_hurwitz(A_m, "ref_model.A_m")
-        if self._K_x is None or self._K_r is None:
-            K_x, K_r = model_matching_gains(A, B, A_m, B_m)
-        K_x = K_x if self._K_x is None else self._K_x.reshape(p, n)
-        K_r = K_r if self._K_r is None else self._K_r.reshape(p, -1)
-        res = (A - B @ K_x - A_m).abs().max().item()
-        if res > 1e-9:
-            raise BuildError(f"controller.K_x: A - B K_x != A_m (residual {res:.3g})")
-        Q = torch.eye(n, dtype=torch.float64) if self._Q is None else self._Q
-        if Q.shape != (n, n):
-            raise ConfigError("controller.Q", f"must be ({n}, {n}), got {tuple(Q.shape)}")
-        P = lyapunov_P(A_m, Q, field="controller.Q")
-        for name, v in (("K_x", K_x), ("K_r", K_r), ("P", P), ("B", B.clone()), ("A_c", A_m.clone()), ("Q", Q)):
-            self.register_buffer(name, v)
+        for name in ("K_x", "K_r", "P", "B", "Q"):
+            self.register_buffer(name, getattr(mm, name))
+        self.register_buffer("A_c", mm.A_m)
         self.register_buffer("x0", plant.x0.clone())
         self.n, self.n_out = n, p
         m = self.network.n_features
-        self.law.bind({"P": P, "B": B, "A_c": A_m, "Q": Q}, {"e", "x", "x_m", "r"}, m, p, owner="L1Adaptive")
+        self.law.bind(mm.law_constants, {"e", "x", "x_m", "r"}, m, p, owner="L1Adaptive")
         th0 = torch.zeros(m, p, dtype=torch.float64) if self._Theta0 is None else self._Theta0
         if tuple(th0.shape[-2:]) != (m, p):
             raise ConfigError("controller.Theta0", f"expected shape {(m, p)}, got {tuple(th0.shape)}")
