@@ -333,6 +333,10 @@ def build_parser() -> argparse.ArgumentParser:
                    help="only the study benchmark (neuroadapt.study.bench): a 16-point Gamma x sigma grid x 64 "
                         "members, T = 2 s, on 1 and 2 local workers and a 2-worker Dask LocalCluster, against a "
                         "shell loop of 16 `neuroadapt run` processes; JSON section \"study\"")
+    p.add_argument("--budgets", action="store_true",
+                   help="only the CPU budgets of the everyday commands (formerly timed assertions of the test "
+                        "suite): `neuroadapt demo` 60 CPU-s, `reproduce tao2001 --quick` and `reproduce yao1997 "
+                        "--quick` 90 CPU-s each; JSON section \"budgets\"")
     p.add_argument("--budget", type=float, default=270.0,
                    help="seconds the whole bench may take; scaling shapes that would overrun it are skipped")
     return p
@@ -364,11 +368,51 @@ def _study_main(args) -> int:
     return 0
 
 
+#: CPU seconds each everyday command should stay within (the bounds the test suite asserted until they
+#: moved here: a timed assertion fails on a slower machine without any behaviour being wrong).
+CPU_BUDGETS = {"demo": 60.0, "reproduce tao2001 --quick": 90.0, "reproduce yao1997 --quick": 90.0}
+
+
+def budgets_bench(log=print) -> dict:
+    """CPU and wall seconds of the commands of :data:`CPU_BUDGETS`, each in this process, against its budget."""
+    import io
+    import tempfile
+    import time
+
+    from .repro import reproduce
+    from .runner import run_demo
+
+    out = {}
+    with tempfile.TemporaryDirectory() as d:
+        jobs = {"demo": lambda: run_demo(os.path.join(d, "demo"), progress=False, figures=False, stream=io.StringIO()),
+                "reproduce tao2001 --quick": lambda: reproduce("tao2001", quick=True, progress=False,
+                                                               stream=io.StringIO()),
+                "reproduce yao1997 --quick": lambda: reproduce("yao1997", quick=True, progress=False,
+                                                               stream=io.StringIO())}
+        for name, job in jobs.items():
+            c0, w0 = time.process_time(), time.perf_counter()
+            job()
+            cpu, wall = time.process_time() - c0, time.perf_counter() - w0
+            out[name] = {"cpu_s": cpu, "wall_s": wall, "budget_cpu_s": CPU_BUDGETS[name],
+                         "within_budget": cpu <= CPU_BUDGETS[name]}
+            log(f"  {name:<28} {cpu:7.1f} CPU-s {wall:7.1f} s wall  (budget {CPU_BUDGETS[name]:g} CPU-s: "
+                f"{'within' if cpu <= CPU_BUDGETS[name] else 'OVER'})")
+    return out
+
+
 def main(argv: Optional[List[str]] = None) -> int:
     argv = list(sys.argv[1:] if argv is None else argv)
     args = build_parser().parse_args(argv)
     if args.study:
         return _study_main(args)
+    if args.budgets:
+        from .runner import jsonable
+
+        log = sys.stderr if args.json else sys.stdout
+        doc = budgets_bench(log=lambda m: print(m, file=log, flush=True))
+        if args.json:
+            print(json.dumps(jsonable({"budgets": doc}), allow_nan=False), flush=True)
+        return 0
     wait = args.omp_wait or ("inherit" if args.quick else "passive")
     if wait != "inherit" and os.environ.get("OMP_WAIT_POLICY", "").lower() != wait:
         # libgomp reads OMP_WAIT_POLICY once, when it is loaded: set it for a fresh interpreter
