@@ -152,6 +152,11 @@ def _walk_tensors(root, prefix: str, max_depth: int = 8):
                 stack.append((v, sub, depth + 1))
 
 
+def _private(path: str) -> bool:
+    """Whether a dotted path from :func:`_walk_tensors` passes through a private attribute (``_name``)."""
+    return any(part.startswith("_") for part in path.replace("[", ".").split("."))
+
+
 def _walk_objects(root, max_depth: int = 8):
     """Every non-tensor object reachable from ``root`` (``root`` first)."""
     seen: set = set()
@@ -594,8 +599,10 @@ class ClosedLoop:
         """Move every tensor the blocks hold (buffers and plain attributes, laws and terms included)
         to ``device`` and, for float32 runs, float64 tensors to float32.  Returns what to restore.
 
-        A float32 tensor in a float64 run is a :class:`ConfigError` naming the block and attribute
-        (it would make the run float32 in places, or fail mid-run on mixed dtypes)."""
+        A float32 tensor (a buffer, parameter or public attribute) in a float64 run is a
+        :class:`ConfigError` naming the block and attribute (it would make the run float32 in places, or fail
+        mid-run on mixed dtypes); private attributes (``_name``, such as a constructor's raw input kept
+        beside the converted value) are moved to the device only."""
         changes: list = []
 
         def conv(v):
@@ -611,7 +618,8 @@ class ClosedLoop:
         try:
             for sec, blk in self._sections():
                 for path, setter, key, v in _walk_tensors(blk, sec):
-                    if dtype == torch.float64 and v.dtype in (torch.float32, torch.float16, torch.bfloat16):
+                    if dtype == torch.float64 and v.dtype in (torch.float32, torch.float16, torch.bfloat16) \
+                            and not _private(path):
                         raise ConfigError(path, f"is a {str(v.dtype).replace('torch.', '')} tensor of "
                                                 f"{type(blk).__name__} in a float64 run; make it float64 (or run "
                                                 f"with dtype float32)")
