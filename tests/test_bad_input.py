@@ -551,3 +551,13 @@ def test_an_undeclared_subclass_output_is_not_checked_against_its_parents_declar
 
     assert WingRock().declared("writes") == ("x", "y")
     assert Extra().declared("writes") is None
+
+
+def test_a_private_float32_input_kept_on_a_block_is_not_refused():
+    """A constructor's raw input kept beside its converted value (``_Gamma_in``) is not used by the run."""
+    from neuroadapt.config import build
+
+    loop, kw = build(BASE)
+    loop.controller._raw_input = torch.tensor([1.0, 2.0], dtype=torch.float32)
+    res = loop.simulate(**kw)
+    assert not res.diverged.any()
