@@ -26,14 +26,14 @@ from typing import Optional
 
 import torch
 
-from .._validate import as_tensor, check_hurwitz, positive
+from .._validate import as_tensor, positive
 from ..approximators.base import Approximator
 from ..errors import BuildError, ConfigError
 from ..laws.base import AdaptiveLaw
 from ..registry import register
 from ..sim.block import StateDecl
 from .base import Controller
-from .linear import lyapunov_P
+from .linear import reference_setup
 
 STRUCTURES = ("matched", "full")
 
@@ -100,19 +100,9 @@ class IndirectMRAC(Controller):
     has_exact_update = True  # re-imposes the λ̂ bounds (and a law's projection) after each step
 
     def bind(self, loop):
-        plant, ref = loop.plant, loop.ref_model
-        if ref is None or not hasattr(ref, "A_m"):
-            raise BuildError("controller (indirect_mrac) needs a reference model with A_m, B_m (config key 'ref_model')")
-        A, B0 = plant.nominal_linear_model()
-        A_m, B_m = ref.A_m, ref.B_m
+        plant = loop.plant
+        A, B0, A_m, B_m, Q, P = reference_setup(loop, "indirect_mrac", self._Q)
         n, p = B0.shape
-        if A_m.shape[0] != n:
-            raise BuildError(f"ref_model.A_m is {tuple(A_m.shape)} but the plant has {n} states")
-        check_hurwitz(A_m, "ref_model.A_m")
-        Q = torch.eye(n, dtype=torch.float64) if self._Q is None else self._Q
-        if Q.shape != (n, n):
-            raise ConfigError("controller.Q", f"must be ({n}, {n}), got {tuple(Q.shape)}")
-        P = lyapunov_P(A_m, Q, field="controller.Q")
         B0p = torch.linalg.pinv(B0)
         Pi = B0 @ B0p if self.structure == "matched" else torch.eye(n, dtype=torch.float64)
         A0 = A if self._A0 is None else self._A0

@@ -198,6 +198,26 @@ class ModelMatching:
         return {"P": self.P, "B": self.B, "A_c": self.A_m, "Q": self.Q}
 
 
+def reference_setup(loop, owner: str, Q=None):
+    """``(A, B, A_m, B_m, Q, P)`` of a loop whose controller tracks a reference model: the plant's nominal
+    ``(A, B)``, the reference model's ``(A_m, B_m)`` (checked: present, sized like the plant, Hurwitz), the error
+    weight ``Q`` (default identity) and ``P`` solving ``A_mᵀ P + P A_m = −Q``.  ``owner`` names the controller
+    in messages."""
+    plant, ref = loop.plant, loop.ref_model
+    if ref is None or not hasattr(ref, "A_m"):
+        raise BuildError(f"controller ({owner}) needs a reference model with A_m, B_m (config key 'ref_model')")
+    A, B = plant.nominal_linear_model()
+    A_m, B_m = ref.A_m, ref.B_m
+    n = B.shape[0]
+    if A_m.shape[0] != n:
+        raise BuildError(f"ref_model.A_m is {tuple(A_m.shape)} but the plant has {n} states")
+    check_hurwitz(A_m, "ref_model.A_m")
+    Q = torch.eye(n, dtype=torch.float64) if Q is None else Q
+    if Q.shape != (n, n):
+        raise ConfigError("controller.Q", f"must be ({n}, {n}), got {tuple(Q.shape)}")
+    return A, B, A_m, B_m, Q, lyapunov_P(A_m, Q, field="controller.Q")
+
+
 def model_matching(loop, owner: str, K_x=None, K_r=None, Q=None) -> ModelMatching:
     """Check the loop's plant and reference model against each other and solve the model matching.
 
@@ -215,15 +235,8 @@ def model_matching(loop, owner: str, K_x=None, K_r=None, Q=None) -> ModelMatchin
     BuildError, ConfigError
         No reference model, mismatched sizes, a non-Hurwitz ``A_m``, given gains that do not match.
     """
-    plant, ref = loop.plant, loop.ref_model
-    if ref is None or not hasattr(ref, "A_m"):
-        raise BuildError(f"controller ({owner}) needs a reference model with A_m, B_m (config key 'ref_model')")
-    A, B = plant.nominal_linear_model()
-    A_m, B_m = ref.A_m, ref.B_m
+    A, B, A_m, B_m, Q, P = reference_setup(loop, owner, Q)
     n, m_in = B.shape
-    if A_m.shape[0] != n:
-        raise BuildError(f"ref_model.A_m is {tuple(A_m.shape)} but the plant has {n} states")
-    check_hurwitz(A_m, "ref_model.A_m")
     if K_x is None or K_r is None:
         K_x0, K_r0 = model_matching_gains(A, B, A_m, B_m)
     if K_x is not None:
@@ -240,8 +253,4 @@ def model_matching(loop, owner: str, K_x=None, K_r=None, Q=None) -> ModelMatchin
             raise ConfigError("controller.K_r", f"expected a multiple of {m_in} entries (inputs x commands), got "
                                                 f"shape {tuple(K_r.shape)}")
         K_r0 = K_r.reshape(m_in, -1)
-    Q = torch.eye(n, dtype=torch.float64) if Q is None else Q
-    if Q.shape != (n, n):
-        raise ConfigError("controller.Q", f"must be ({n}, {n}), got {tuple(Q.shape)}")
-    P = lyapunov_P(A_m, Q, field="controller.Q")
     return ModelMatching(A, B.clone(), A_m.clone(), K_x0, K_r0, Q, P)

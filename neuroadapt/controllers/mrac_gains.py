@@ -30,14 +30,14 @@ from typing import Optional
 
 import torch
 
-from .._validate import as_tensor, check_hurwitz
+from .._validate import as_tensor
 from ..approximators.base import Approximator
 from ..errors import BuildError, ConfigError
 from ..laws.base import AdaptiveLaw
 from ..registry import register
 from ..sim.block import StateDecl
 from .base import Controller
-from .linear import lyapunov_P, model_matching_gains
+from .linear import model_matching_gains, reference_setup
 
 INPUT_MATRICES = ("plant", "ref_model")
 
@@ -97,18 +97,11 @@ class MRACGains(Controller):
         return self.law.has_stiff or self.law.projection is not None
 
     def bind(self, loop):
-        plant, ref = loop.plant, loop.ref_model
-        if ref is None or not hasattr(ref, "A_m"):
-            raise BuildError("controller (mrac_gains) needs a reference model with A_m, B_m (config key 'ref_model')")
-        A, B = plant.nominal_linear_model()
-        A_m, B_m = ref.A_m, ref.B_m
+        A, B, A_m, B_m, Q, P = reference_setup(loop, "mrac_gains", self._Q)
         n, p = B.shape
         q = B_m.shape[1]
-        if A_m.shape[0] != n:
-            raise BuildError(f"ref_model.A_m is {tuple(A_m.shape)} but the plant has {n} states")
         if self.network is not None and self.network.n_inputs != n:
             raise ConfigError("network", f"network input size {self.network.n_inputs} != plant state size {n}")
-        check_hurwitz(A_m, "ref_model.A_m")
         if self._sign.numel() not in (1, p):
             raise ConfigError("controller.sign", f"expected 1 or {p} entries, got {self._sign.numel()}")
         sign = self._sign.expand(p).clone()
@@ -119,10 +112,6 @@ class MRACGains(Controller):
                 raise ConfigError("controller.input_matrix", f"'ref_model' needs as many reference channels as "
                                                              f"inputs; B_m is {tuple(B_m.shape)}, B is {tuple(B.shape)}")
             B_law = B_m * sign
-        Q = torch.eye(n, dtype=torch.float64) if self._Q is None else self._Q
-        if Q.shape != (n, n):
-            raise ConfigError("controller.Q", f"must be ({n}, {n}), got {tuple(Q.shape)}")
-        P = lyapunov_P(A_m, Q, field="controller.Q")
         k = 0 if self.network is None else self.network.n_features
         self.n, self.q, self.k, self.n_out = n, q, k, p
         try:
