@@ -8,6 +8,9 @@ RK4 at dt = 1e-3, 2 s of simulated time per variant.  Variants:
     :meth:`neuroadapt.sim.ClosedLoop.simulate` (compiled engine by default, ``--engine``).
 ``eager_b1``
     :meth:`~neuroadapt.sim.ClosedLoop.simulate` with the eager engine, one member (0.5 s simulated).
+``ckernel_b1``, ``ckernel_b1024``
+    the same with the C kernel (``compile="c"``, :mod:`neuroadapt.sim.engine.ckernel`); CPU only, the
+    large batch not in ``--quick``.
 ``numpy_loop_b1``
     a plain numpy RK4 loop, one member.
 ``numpy_vectorized_b1024``
@@ -233,7 +236,7 @@ def run_neuroadapt(T: float, dt: float, B: int, engine: str, dtype: str, device:
 def _simulate(loop, T, dt, B, engine, dtype, device, repeats=1, block_size=None) -> dict:
     import torch
 
-    comp = {"compiled": True, "eager": False, "auto": "auto"}[engine]
+    comp = {"compiled": True, "eager": False, "auto": "auto", "c": "c"}[engine]
     td = {"float64": torch.float64, "float32": torch.float32}[dtype]
     best = None
     first = None
@@ -326,7 +329,7 @@ def build_parser() -> argparse.ArgumentParser:
                    help="tiny version (0.05 s simulated, B = 16 instead of 1024, eager engine, no scaling table)")
     p.add_argument("--device", default="cpu", help="device of the neuroadapt variants (cpu, cuda, cuda:1 …)")
     p.add_argument("--dtype", default="float64", choices=["float64", "float32"], help="dtype of the neuroadapt runs")
-    p.add_argument("--engine", default=None, choices=["compiled", "eager", "auto"],
+    p.add_argument("--engine", default=None, choices=["compiled", "eager", "auto", "c"],
                    help="neuroadapt engine (default compiled; eager with --quick)")
     p.add_argument("--threads", type=int, default=None, help="torch threads (default: the number of cores)")
     p.add_argument("--T", type=float, default=None, help="simulated seconds per variant (default 2)")
@@ -677,6 +680,10 @@ def main(argv: Optional[List[str]] = None) -> int:
     run("eager_b1", run_neuroadapt, T_eager, dt, 1, "eager", args.dtype, device, 1)
     run("neuroadapt_b1", run_neuroadapt, T, dt, 1, engine, args.dtype, device, repeats, args.block_size)
     run("neuroadapt_b1024", run_neuroadapt, T, dt, Bbig, engine, args.dtype, device, repeats, args.block_size)
+    if device == "cpu":
+        run("ckernel_b1", run_neuroadapt, T, dt, 1, "c", args.dtype, device, repeats)
+        if not quick:
+            run("ckernel_b1024", run_neuroadapt, T, dt, Bbig, "c", args.dtype, device, 1)
     if device.startswith("cuda") and not quick:
         run("neuroadapt_b65536", run_neuroadapt, T, dt, 65536, engine, args.dtype, device, 1)
 
@@ -707,6 +714,9 @@ def main(argv: Optional[List[str]] = None) -> int:
         "b1024_vs_python_control": ratio("neuroadapt_b1024", "python_control_b1"),
         "numpy_vectorized_vs_numpy_loop": ratio("numpy_vectorized_b1024", "numpy_loop_b1"),
         "eager_b1_vs_numpy_loop": ratio("eager_b1", "numpy_loop_b1"),
+        "ckernel_b1_vs_solve_ivp": ratio("ckernel_b1", "scipy_solve_ivp_b1"),
+        "ckernel_b1_vs_numpy_loop": ratio("ckernel_b1", "numpy_loop_b1"),
+        "ckernel_b1024_vs_numpy_vectorized": ratio("ckernel_b1024", "numpy_vectorized_b1024"),
     }
 
     # ------------------------------------------------------------- scaling

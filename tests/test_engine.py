@@ -15,7 +15,7 @@ import pytest
 import torch
 
 import neuroadapt as na
-from neuroadapt.sim import ClosedLoop, engine
+from neuroadapt.sim import ClosedLoop, engine, runners
 
 NO_COMPILER = engine.compile_available(torch.device("cpu"))
 needs_compiler = pytest.mark.skipif(NO_COMPILER is not None,
@@ -91,11 +91,16 @@ def test_compiled_matches_eager_with_delay_zoh_and_divergence(compiled_run, eage
 @needs_compiler
 def test_auto_with_a_built_package_compiles_from_the_first_step_without_a_trace(compiled_run, monkeypatch):
     """The fingerprint index gives the package's key without a trace: ``compile="auto"`` switches at
-    step 0 and gives the compiled engine's bits."""
+    step 0 and gives the compiled engine's bits (a batch the C kernel does not serve: its own test is in
+    ``test_ckernel.py``)."""
     monkeypatch.setenv("NEUROADAPT_COMPILE_MIN_S", "0")
+    monkeypatch.setattr(runners, "CKERNEL_MAX_MEMBERS", 0)
+    # the fingerprint covers every loaded neuroadapt module: index the package with this process's modules
+    # (tests run before this one may have loaded more since the fixture compiled)
+    small_loop().simulate(**RUN, compile=True)
     res = small_loop().simulate(**RUN, compile="auto")
     a = res.info["auto"]
-    assert res.info["engine"] == "compiled" and a["switched_at_step"] == 0, a
+    assert res.info["engine"] == "compiled" and a["switched_at_step"] == 0, str(a)
     assert "fingerprint index" in a["decision"], a
     assert_same_run(res, compiled_run, tol=0.0)
     # another gain: another fingerprint, so the first steps are eager as usual
@@ -186,7 +191,8 @@ def test_value_dependent_branch_falls_back_to_eager_with_one_warning(monkeypatch
 @needs_compiler
 def test_kalman_loop_auto_switches_after_a_background_compile_and_all_engines_agree(monkeypatch, tmp_path):
     """The continuous–discrete Kalman filter (noisy measurements, sampled, B = 2) compiles; ``compile="auto"``
-    starts eager, compiles in another process and switches; eager = auto = compiled to 1e-12.
+    on a batch larger than the C kernel's own starts eager, runs the C kernel while the package compiles
+    in another process and switches; eager = auto = compiled = C kernel to 1e-12.
 
     The background compile is made to finish before the loop looks for it (its ``poll`` waits), so the
     switch happens at a known point whatever the machine's speed."""
@@ -205,6 +211,9 @@ def test_kalman_loop_auto_switches_after_a_background_compile_and_all_engines_ag
         return orig_poll(self)
 
     monkeypatch.setattr(compiled_mod.BackgroundCompile, "poll", waiting_poll)
+    # two members: a batch the C kernel serves only until the package is built
+    monkeypatch.setattr(runners, "CKERNEL_MAX_MEMBERS", 1)
+    monkeypatch.setenv("NEUROADAPT_CKERNEL_MIN_S", "0")
 
     def run(compile):
         plant = na.LinearPlant([[0.0, 1.0], [-2.0, -0.3]], [[0.0], [1.0]], C=[[1.0, 0.0]],
@@ -220,9 +229,12 @@ def test_kalman_loop_auto_switches_after_a_background_compile_and_all_engines_ag
     a = auto.info["auto"]
     assert a["compile_cache"] is None and a["background_compile_s"] > 0
     assert a["switched_at_step"] is not None and 0 < a["switched_at_step"] < 300, a  # after the probe, before the end
+    assert a["ckernel_at_step"] is not None and a["ckernel_at_step"] <= a["switched_at_step"], a  # C kernel meanwhile
     comp = run(True)  # the package the background process built, from the in-process table
     assert comp.info["engine"] == "compiled" and comp.info["compile_cache"] in ("memory", "disk")
-    for res in (auto, comp):
+    ck = run("c")
+    assert ck.info["engine"] == "ckernel" and ck.info["compile_cache"] in ("memory", "disk"), ck.info
+    for res in (auto, comp, ck):
         for k in ("obs.xhat", "obs.P", "obs.z", "plant.x", "u"):
             np.testing.assert_allclose(res.trajectory[k], eager.trajectory[k], rtol=0, atol=1e-12, err_msg=k)
         for k, v in eager.accum.items():
@@ -240,6 +252,7 @@ def test_a_compile_the_run_did_not_wait_for_serves_the_next_run(tmp_path, monkey
     monkeypatch.setattr(compiled_mod, "_COMPILED", {})  # nor the packages this process already holds
     monkeypatch.setenv("NEUROADAPT_COMPILE_MIN_S", "0")
     monkeypatch.setenv("NEUROADAPT_COMPILE_DETACH", "1")
+    monkeypatch.setattr(runners, "CKERNEL_MAX_MEMBERS", 0)  # the package path, not the C kernel's
     first = varied_loop(gammas=[7.0, 3.0, 40.0]).simulate(**RUN, compile="auto")
     assert first.info["engine"] == "eager" and "left to finish" in first.info["auto"]["decision"], first.info
     locks = lambda: list((tmp_path / "cache").rglob("*.lock"))  # noqa: E731

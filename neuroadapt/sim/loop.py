@@ -576,16 +576,20 @@ class ClosedLoop:
             Show a progress bar.
         state0 : dict, optional
             Initial states overriding the blocks' ``initial_state`` (same names as :meth:`state_names`).
-        compile : {"auto", True, False}
+        compile : {"auto", True, False, "c"}
             Engine.  ``False``: the eager engine (a Python loop over steps).  ``True``: the compiled
-            engine (:mod:`neuroadapt.sim.engine`: the step traced once and run in chunks under
-            ``torch.compile``).  ``"auto"`` (default): eager at once; when the first steps show the
-            eager steps left would take more than ``NEUROADAPT_COMPILE_MIN_S`` seconds (20 by
-            default), the package is compiled in another process meanwhile and the run switches to
-            it when ready (:class:`~neuroadapt.sim.runners.AutoRunner`; ``SimResult.info["auto"]``
-            says what happened).  ``NEUROADAPT_COMPILE=1`` compiles every run up front, ``=0`` none.
-            When compilation is unavailable or fails the eager engine runs instead, with one
-            warning; both engines give the same result to rounding.
+            engine (:mod:`neuroadapt.sim.engine`: the step traced once and run in chunks by an
+            AOTInductor package, 25–60 s to build per shape).  ``"c"``: the C kernel (the same traced
+            step written out as C and built by the system compiler in about a second,
+            :mod:`neuroadapt.sim.engine.ckernel`).  ``"auto"`` (default): eager at once; when the first
+            steps show the eager steps left would take more than ``NEUROADAPT_CKERNEL_MIN_S`` seconds
+            (10 by default) the run goes on on the C kernel, and a batch of more than 8 members whose
+            eager steps left exceed ``NEUROADAPT_COMPILE_MIN_S`` (20 s) also has its package compiled in
+            another process meanwhile and switches to it when ready
+            (:class:`~neuroadapt.sim.runners.AutoRunner`; ``SimResult.info["auto"]`` says what
+            happened).  ``NEUROADAPT_COMPILE=1`` compiles every run up front, ``=0`` none.  When an
+            engine is unavailable or fails the run goes on on the next one, with one warning; every
+            engine gives the eager engine's result to rounding.
         stream_to : str, optional
             Write the record to this ``.npz`` or ``.h5`` file in chunks instead of holding it in
             memory; the returned trajectory reads signals from the file when asked.
@@ -878,9 +882,12 @@ class ClosedLoop:
 
     @staticmethod
     def _choose_engine(compile, n_steps: int, B: int, device: torch.device):
-        """``("compiled" | "eager", reason)``; warns once when a wanted compilation is unavailable."""
+        """``("compiled" | "ckernel" | "auto" | "eager", reason)``; warns once when a wanted compilation is
+        unavailable."""
         if compile is False:
             return "eager", "compile=False"
+        if compile == "c":
+            return "ckernel", None
         env = os.environ.get("NEUROADAPT_COMPILE", "").lower()
         if compile == "auto":
             if env in ("0", "false", "no", "off"):

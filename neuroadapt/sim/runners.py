@@ -8,8 +8,11 @@ towards ``k1`` and say how far it got and how many seconds of steady-state stepp
 so its time is the compile time).
 
 * :class:`EagerRunner` — the step program called once per step from Python;
-* :class:`AutoRunner` — ``compile="auto"``: eager at once, the package compiled in another process
-  meanwhile, switched to when ready;
+* :class:`AutoRunner` — ``compile="auto"``: eager at once; then the C kernel (seconds to build), and
+  for large batches the AOTInductor package compiled in another process meanwhile, switched to when
+  ready;
+* :class:`CKernelRunner` — ``compile="c"``: the step traced once and run as a C kernel
+  (:mod:`neuroadapt.sim.engine.ckernel`), falling back to the eager runner where it cannot be built;
 * :class:`CompiledRunner` — the step traced once and run in chunks inside one AOTInductor loop
   (:func:`neuroadapt.sim.engine.compiled_runner`).  Where compilation is unavailable or fails it
   falls back to the eager runner itself, with one warning naming the reason; the loop never sees
@@ -120,6 +123,98 @@ class CompiledRunner(Runner):
         self._inner = None
 
 
+#: Members of one kernel up to which ``compile="auto"`` runs the C kernel for the rest of the run; a
+#: larger batch runs it only until its AOTInductor package is built (on the wing-rock case, one member:
+#: C kernel 110 k steps/s against the package's 32 k; 64 members: 220 k against 925 k run-steps/s).
+CKERNEL_MAX_MEMBERS = 8
+#: Build the C kernel only when the eager steps left would take longer than this many seconds
+#: (environment ``NEUROADAPT_CKERNEL_MIN_S``): the trace, the code generation and the build cost 3–6 s
+#: on a 2-core machine (the first trace of a process imports the tracing parts of torch, about 2 s).
+CKERNEL_MIN_REMAINING_S = 10.0
+
+
+def ckernel_min_remaining_s() -> float:
+    """:data:`CKERNEL_MIN_REMAINING_S`, or the environment's ``NEUROADAPT_CKERNEL_MIN_S`` where set."""
+    import os
+
+    try:
+        return float(os.environ.get("NEUROADAPT_CKERNEL_MIN_S", CKERNEL_MIN_REMAINING_S))
+    except ValueError:
+        return CKERNEL_MIN_REMAINING_S
+
+
+def ckernel_available(device: torch.device) -> Optional[str]:
+    """``None`` when the C kernel can run here, else why not (a device other than the CPU, no compiler)."""
+    from .engine.ckernel import compiler
+
+    if device.type != "cpu":
+        return f"the C kernel runs on the CPU, not on {device.type}"
+    if compiler() is None:
+        return "no C compiler found (set CC, or install cc, gcc or clang)"
+    return None
+
+
+def ckernel_chunk(prog, carry, chunk=None, cached_only: bool = False):
+    """The C kernel of a run's whole batch (:class:`~neuroadapt.sim.engine.ckernel.CKernelChunk`), built
+    from ``chunk`` (a traced whole-batch :class:`~neuroadapt.sim.engine.CompiledChunk`) or from a new
+    trace.  ``cached_only``: only when the fingerprint index gives the key and the kernel is built (no
+    trace), else ``None``."""
+    from .engine.ckernel import CKernelChunk, has_kernel
+    from .engine.compiled import CompiledChunk
+
+    if chunk is None:
+        chunk = CompiledChunk(prog, carry, threads=1, trace_on_miss=not cached_only)
+    if cached_only and not (chunk.ready and has_kernel(chunk.key)):
+        return None
+    return CKernelChunk(chunk, carry)
+
+
+class CKernelRunner(Runner):
+    """``compile="c"``: the C kernel, built on the first call; the eager engine where it cannot be."""
+
+    engine = "ckernel"
+
+    def __init__(self, prog, device: torch.device):
+        self.prog = prog
+        self.device = device
+        self._inner = None
+        self._eager: Optional[EagerRunner] = None
+        self._info: dict = {}
+
+    def advance(self, k, k1, carry):
+        if self._eager is not None:
+            return self._eager.advance(k, k1, carry)
+        if self._inner is not None:
+            tic = time.perf_counter()
+            carry = Carry(self._inner(k, k1, carry.flat))
+            return carry, k1, time.perf_counter() - tic
+        tic = time.perf_counter()
+        try:
+            why = ckernel_available(self.device)
+            if why is not None:
+                raise RuntimeError(why)
+            self._inner = ckernel_chunk(self.prog, carry.flat)
+            carry = Carry(self._inner(k, k + 1, carry.flat))
+        except Exception as exc:  # noqa: BLE001 - unavailable or untranslatable: the eager engine, one warning
+            self.compile_s += time.perf_counter() - tic
+            self.fallback = describe_failure(exc)
+            warn_once("ckernel-failed:" + self.fallback,
+                      f"neuroadapt: C kernel unavailable ({self.fallback}); running the eager engine instead "
+                      f"(same results, slower)")
+            self.engine = "eager"
+            self._inner = None
+            self._eager = EagerRunner(self.prog, self.fallback)
+            return self._eager.advance(k, k1, carry)
+        self.compile_s += time.perf_counter() - tic
+        self._info = {"compile_cache": self._inner.cached, "trace_s": self._inner.chunk.trace_s}
+        return carry, k + 1, None
+
+    def info(self) -> dict:
+        out = super().info()
+        out.update(self._info)
+        return out
+
+
 #: Eager steps the automatic choice times before it decides (or fewer, when they take longer than
 #: :data:`AUTO_PROBE_S` seconds).
 AUTO_PROBE_STEPS = 200
@@ -152,22 +247,26 @@ AUTO_SLICE_S = 0.5
 
 
 class AutoRunner(Runner):
-    """``compile="auto"``: eager at once, the compiled package built in another process meanwhile.
+    """``compile="auto"``: eager at once, then the fastest engine that pays for itself.
 
-    The first :data:`AUTO_PROBE_STEPS` steps run eagerly and are timed.  When the eager steps left
-    would take under :data:`AUTO_MIN_REMAINING_S` seconds, the run stays eager.  Otherwise the step is
-    traced (in this process) and, when its package is already cached, the run switches to it at
-    once; else the package is exported and compiled in a separate process
-    (:class:`~neuroadapt.sim.engine.compiled.BackgroundCompile`) while the eager steps go on, and
-    the run switches at the first record instant or slice boundary after it is ready.  A compile that
-    fails leaves the run eager (one warning); one still running when the run ends is left to finish
-    for the next run of the same shape (:func:`compile_detached`; ``NEUROADAPT_COMPILE_DETACH=0``
-    stops it instead).
+    1. Before the first step, a run whose kernel is already built (the fingerprint index gives its key
+       without a trace, :mod:`~neuroadapt.sim.engine.fingerprint`) starts on it: the C kernel for up to
+       :data:`CKERNEL_MAX_MEMBERS` members, the AOTInductor package otherwise.
+    2. Else the first :data:`AUTO_PROBE_STEPS` steps run eagerly and are timed.  When the eager steps
+       left would take under :data:`CKERNEL_MIN_REMAINING_S` seconds, the run stays eager.
+    3. Otherwise the step is traced (in this process) and built as a C kernel
+       (:mod:`~neuroadapt.sim.engine.ckernel`, seconds), and the run goes on on it at once.
+    4. A batch of more than :data:`CKERNEL_MAX_MEMBERS` members whose eager steps left would take over
+       :data:`AUTO_MIN_REMAINING_S` seconds also has its AOTInductor package exported and compiled in a
+       separate process (:class:`~neuroadapt.sim.engine.compiled.BackgroundCompile`) — cached, it is
+       loaded at once — and switches to it when it is ready.  Where no C kernel can be built (an
+       operation it does not translate, no C compiler), every run that long does so, eager meanwhile.
+       A compile still running when the run ends is left to finish for the next run of the same shape
+       (:func:`compile_detached`; ``NEUROADAPT_COMPILE_DETACH=0`` stops it instead).
 
-    So the automatic choice costs the trace and a share of the cores over the eager engine (measured:
-    up to about 10 % for a run that ends before its package, ``docs/performance.md``), and gains
-    whatever the compiled steps save after the switch.  The results equal the eager engine's to rounding (the
-    compiled kernels contract multiply-adds); ``compile=False`` gives the eager engine's bits.
+    A build or compile that fails leaves the run on what it had (one warning).  The results equal the
+    eager engine's to rounding (the kernels' ``exp``/``sin`` and the packages' contracted multiply-adds
+    round differently in the last bit); ``compile=False`` gives the eager engine's bits.
     """
 
     def __init__(self, prog, block_size: Optional[int], device: torch.device, n_steps: int):
@@ -178,6 +277,8 @@ class AutoRunner(Runner):
         self._eager = EagerRunner(prog)
         self._phase = "probe"
         self._inner = None
+        self._ck = None
+        self._ck_step_s: Optional[float] = None
         self._bg = None
         self._layout: dict = {}
         self._probe_steps = 0
@@ -185,7 +286,13 @@ class AutoRunner(Runner):
         self._probe_s = 0.0
         self._step_s: Optional[float] = None
         self.auto: dict = {"decision": None, "switched_at_step": None, "background_compile_s": None,
-                           "eager_step_s": None, "trace_s": None, "compile_cache": None}
+                           "eager_step_s": None, "trace_s": None, "compile_cache": None,
+                           "ckernel_s": None, "ckernel_cache": None, "ckernel_at_step": None,
+                           "ckernel_step_s": None}
+
+    @property
+    def _small(self) -> bool:
+        return self.prog.plan.B <= CKERNEL_MAX_MEMBERS
 
     def _sync(self) -> None:
         if self.device.type == "cuda":
@@ -195,19 +302,54 @@ class AutoRunner(Runner):
         self._phase = "eager"
         self.auto["decision"] = f"eager: {why}"
 
+    def _start_ckernel(self, k: int, carry: Carry, chunk=None) -> bool:
+        """Build the C kernel and run on it from step ``k``; ``False`` (with one warning) where it cannot."""
+        tic = time.perf_counter()
+        try:
+            ck = ckernel_chunk(self.prog, carry.flat, chunk)
+        except Exception as exc:  # noqa: BLE001 - an untranslatable op, a failed build: keep the other engines
+            why = describe_failure(exc)
+            warn_once("ckernel-failed:" + why, f"neuroadapt: C kernel unavailable ({why}); the run goes on "
+                                               f"without it")
+            self.auto["ckernel_s"] = time.perf_counter() - tic
+            self.auto["ckernel_cache"] = f"failed: {why}"
+            return False
+        self.compile_s += time.perf_counter() - tic
+        self._ck = ck
+        self._phase = "ckernel"
+        self.engine = "ckernel"
+        self.auto.update(ckernel_s=ck.build_s, ckernel_cache=ck.cached, ckernel_at_step=k,
+                         trace_s=ck.chunk.trace_s if self.auto["trace_s"] is None else self.auto["trace_s"])
+        return True
+
     def _decide(self, k: int, carry: Carry) -> None:
         from .engine import compile_available
 
         self._step_s = self._probe_s / max(1, self._probe_steps)
         self.auto["eager_step_s"] = self._step_s
         left = self._step_s * (self.n_steps - k)
-        min_s = auto_min_remaining_s()
-        if left < min_s:
-            self._stay_eager(f"short run ({left:.3g} s of eager steps left < {min_s:g} s)")
+        min_s, ck_min = auto_min_remaining_s(), ckernel_min_remaining_s()
+        ck_ok = ckernel_available(self.device) is None
+        want_ck = ck_ok and left >= ck_min
+        want_pkg = (not self._small or not ck_ok) and left >= min_s
+        if not (want_ck or want_pkg):
+            th = ck_min if (ck_ok and self._small) else (min(ck_min, min_s) if ck_ok else min_s)
+            self._stay_eager(f"short run ({left:.3g} s of eager steps left < {th:g} s)")
             return
+        if want_ck and (self._small or not want_pkg):
+            # the C kernel for the rest of the run
+            if self._start_ckernel(k, carry):
+                self.auto["decision"] = "C kernel"
+                return
+            if left < min_s:
+                self._stay_eager(f"C kernel unavailable, and {left:.3g} s of eager steps left < {min_s:g} s")
+                return
         why = compile_available(self.device)
         if why is not None:
             self.fallback = why
+            if want_ck and self._ck is None and self.auto["ckernel_cache"] is None and self._start_ckernel(k, carry):
+                self.auto["decision"] = f"C kernel (compiled engine unavailable: {why})"
+                return
             self._stay_eager(f"compiled engine unavailable ({why})")
             return
         tic = time.perf_counter()
@@ -219,21 +361,47 @@ class AutoRunner(Runner):
             if cached is not None:
                 self._inner.load(self.device)
                 self._switch(k, "compiled at once (package cached: %s)" % cached)
-            else:
-                self._bg = self._inner.start_background(carry.flat)
-                self._phase = "compiling"
-                self.auto["decision"] = "eager while compiling in the background"
+                self.compile_s += time.perf_counter() - tic
+                return
+            self._bg = self._inner.start_background(carry.flat)
         except Exception as exc:  # noqa: BLE001 - the step does not trace: stay eager, one warning
+            self.compile_s += time.perf_counter() - tic
             self._fail(exc)
+            return
         self.compile_s += time.perf_counter() - tic
+        if want_ck and self._ck is None and self.auto["ckernel_cache"] is None:
+            # the whole-batch chunk the package path traced, when it is one (else a trace of its own)
+            chunk = self._inner if getattr(self._inner, "threads", None) == 1 and \
+                getattr(self._inner, "gm", None) is not None else None
+            if self._start_ckernel(k, carry, chunk):
+                self.auto["decision"] = "C kernel while compiling in the background"
+                return
+        self._phase = "compiling"
+        self.auto["decision"] = "eager while compiling in the background"
 
     def _try_cached(self, k: int, carry: Carry) -> bool:
-        """Before the first step: switch at once when this run's package is built and the fingerprint
+        """Before the first step: switch at once when this run's kernel is built and the fingerprint
         index gives its key without a trace (:mod:`~neuroadapt.sim.engine.fingerprint`)."""
         from .engine import compile_available
 
         self._tried_cached = True  # once (a miss probes as usual)
-        if self.n_steps - k < AUTO_PROBE_STEPS or compile_available(self.device) is not None:
+        if self.n_steps - k < AUTO_PROBE_STEPS:
+            return False
+        if self._small and ckernel_available(self.device) is None:
+            tic = time.perf_counter()
+            try:
+                ck = ckernel_chunk(self.prog, carry.flat, cached_only=True)
+            except Exception:  # noqa: BLE001 - the usual path decides (and warns) after the probe
+                ck = None
+            self.compile_s += time.perf_counter() - tic
+            if ck is not None:
+                self._ck = ck
+                self._phase, self.engine = "ckernel", "ckernel"
+                self.auto.update(ckernel_s=ck.build_s, ckernel_cache=ck.cached, ckernel_at_step=k, trace_s=0.0,
+                                 decision="C kernel from the first step (built: %s; key from the fingerprint "
+                                          "index, no trace)" % ck.cached)
+                return True
+        if compile_available(self.device) is not None:
             return False
         tic = time.perf_counter()
         try:
@@ -261,18 +429,43 @@ class AutoRunner(Runner):
     def _fail(self, exc_or_text) -> None:
         why = describe_failure(exc_or_text) if isinstance(exc_or_text, BaseException) else exc_or_text
         self.fallback = why
+        on = "C kernel" if self._ck is not None else "eager engine"
         warn_once("compile-failed:" + why, f"neuroadapt: compiled engine unavailable ({why}); the run stays on "
-                                           f"the eager engine (same results, slower)")
+                                           f"the {on}" + (" (same results, slower)" if self._ck is None else ""))
         if self._inner is not None:
             self._inner.close()
         self._inner = None
-        self._stay_eager(f"compile failed ({why})")
+        if self._ck is not None:
+            self._phase = "ckernel"
+            self.auto["decision"] = f"C kernel (compile failed: {why})"
+        else:
+            self._stay_eager(f"compile failed ({why})")
 
     def _switch(self, k: int, decision: str) -> None:
         self._phase = "compiled"
         self.engine = "compiled"
         self.auto["switched_at_step"] = k
         self.auto["decision"] = decision
+
+    def _poll(self, k: int) -> bool:
+        """Look at the background compile; ``True`` when the run switched to its package."""
+        done = self._bg.poll()
+        if done is True:
+            self.auto["background_compile_s"] = self._bg.elapsed_s
+            self._bg = None
+            try:
+                self._inner.load(self.device)
+            except Exception as exc:  # noqa: BLE001
+                self._fail(exc)
+                return False
+            self._switch(k, "switched to the compiled engine when its package was ready" +
+                         (" (C kernel meanwhile)" if self._ck is not None else ""))
+            return True
+        if done is False:
+            err = self._bg.error
+            self._bg = None
+            self._fail(f"background compile failed: {err}")
+        return False
 
     def advance(self, k, k1, carry):
         if self._phase == "compiled":
@@ -290,23 +483,20 @@ class AutoRunner(Runner):
             if self._probe_steps >= AUTO_PROBE_STEPS or self._probe_s >= AUTO_PROBE_S:
                 self._decide(kk, carry)
             return carry, kk, s
+        if self._bg is not None and self._poll(k):
+            return self.advance(k, k1, carry)
+        if self._phase == "ckernel":
+            if self._bg is not None:  # slices, to look for the package between them
+                per = self._ck_step_s or 1e-5
+                k1 = min(k1, k + max(1, int(AUTO_SLICE_S / per)))
+            tic = time.perf_counter()
+            carry = Carry(self._ck(k, k1, carry.flat))
+            s = time.perf_counter() - tic
+            if self._ck_step_s is None and k1 - k >= 50:
+                self._ck_step_s = s / (k1 - k)
+                self.auto["ckernel_step_s"] = self._ck_step_s
+            return carry, k1, s
         if self._phase == "compiling":
-            done = self._bg.poll()
-            if done is True:
-                self.auto["background_compile_s"] = self._bg.elapsed_s
-                self._bg = None
-                try:
-                    self._inner.load(self.device)
-                except Exception as exc:  # noqa: BLE001
-                    self._fail(exc)
-                    return self._eager.advance(k, k1, carry)
-                self._switch(k, "switched to the compiled engine when its package was ready")
-                return self.advance(k, k1, carry)
-            if done is False:
-                err = self._bg.error
-                self._bg = None
-                self._fail(f"background compile failed: {err}")
-                return self._eager.advance(k, k1, carry)
             n = max(1, int(AUTO_SLICE_S / max(self._step_s or 1e-3, 1e-9)))
             return self._eager.advance(k, min(k1, k + n), carry)
         return self._eager.advance(k, k1, carry)
@@ -317,6 +507,8 @@ class AutoRunner(Runner):
         if self.engine == "compiled":  # kept past close(), which lets the package go
             out.update({"compile_cache": self.auto["compile_cache"], "trace_s": self.auto["trace_s"],
                         **(self._layout or {})})
+        elif self.engine == "ckernel":
+            out.update({"compile_cache": self.auto["ckernel_cache"], "trace_s": self.auto["trace_s"]})
         return out
 
     def close(self) -> None:
@@ -327,13 +519,16 @@ class AutoRunner(Runner):
             else:
                 self._bg.cancel()
             self.auto["background_compile_s"] = None
-            if self.auto["decision"] == "eager while compiling in the background":
-                self.auto["decision"] = ("eager: the run ended before the background compile"
+            if self.auto["decision"] in ("eager while compiling in the background",
+                                         "C kernel while compiling in the background"):
+                on = "C kernel" if self._ck is not None else "eager"
+                self.auto["decision"] = (f"{on}: the run ended before the background compile"
                                          + (" (left to finish for the next run of this shape)" if detach else ""))
             self._bg = None
         if self._inner is not None:
             self._inner.close()
         self._inner = None
+        self._ck = None
 
 
 def describe_failure(exc: BaseException) -> str:
@@ -381,6 +576,8 @@ def make_runner(engine: str, prog, reason: Optional[str] = None, block_size: Opt
     decided)."""
     if engine == "compiled":
         return CompiledRunner(prog, block_size, device or torch.device("cpu"))
+    if engine == "ckernel":
+        return CKernelRunner(prog, device or torch.device("cpu"))
     if engine == "auto":
         return AutoRunner(prog, block_size, device or torch.device("cpu"), prog.plan.n_steps)
     return EagerRunner(prog, reason)

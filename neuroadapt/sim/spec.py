@@ -225,8 +225,10 @@ class EngineOptions:
 
     Parameters
     ----------
-    compile : {"auto", True, False}
-        Engine: eager (``False``), compiled (``True``) or chosen from the run's length (``"auto"``).
+    compile : {"auto", True, False, "c"}
+        Engine: eager (``False``), compiled by AOTInductor (``True``), the C kernel (``"c"``: the traced
+        step built by the system C compiler in seconds, :mod:`neuroadapt.sim.engine.ckernel`) or chosen
+        from the run's length and batch (``"auto"``, :class:`neuroadapt.sim.runners.AutoRunner`).
     block_size : int, optional
         Compiled engine on CPU: members per block (0: the batch as one kernel; ``None``: from the
         state width).
@@ -245,9 +247,9 @@ class EngineOptions:
 
     def __post_init__(self):
         set_ = object.__setattr__
-        if self.compile not in ("auto", True, False) or isinstance(self.compile, (int, float)) \
+        if self.compile not in ("auto", True, False, "c") or isinstance(self.compile, (int, float)) \
                 and not isinstance(self.compile, bool):
-            raise ConfigError("sim.compile", f"must be 'auto', true or false, got {show(self.compile)}")
+            raise ConfigError("sim.compile", f"must be 'auto', true, false or 'c', got {show(self.compile)}")
         set_(self, "block_size", integer("sim.block_size", self.block_size, minimum=0, allow_none=True,
                                          what=" (0: the batch as one kernel) or null for the default"))
         set_(self, "chunk_steps", integer("sim.chunk_steps", self.chunk_steps, allow_none=True))

@@ -48,18 +48,22 @@ Modules
     :class:`CompiledChunk` and its package cache.
 :mod:`~neuroadapt.sim.engine.blocks`
     Member blocks on CPU (:class:`BlockedChunk`, :func:`plan_blocks`, :func:`compiled_runner`).
+:mod:`~neuroadapt.sim.engine.ckernel`
+    The traced step written out as C and built by the system compiler in about a second
+    (:class:`CKernelChunk`): the engine of single runs and small batches.
 """
 from .blocks import (DEFAULT_BLOCK_ELEMENTS, MAX_BLOCK, MIN_BLOCK, BlockCarry, BlockedChunk, block_plan,
                      compiled_runner, default_block_size, plan_blocks)
 from .carry import Carry, Packer, PoolCarry, member_dim
+from .ckernel import CKernelChunk, UnsupportedOp
 from .compiled import (CPU_INDUCTOR_CONFIGS, ENGINE_VERSION, CompiledChunk, cache_dir, compile_available,
                        compile_cache_info)
 from .graph import DECOMPOSITIONS, NotBatchGeneric, check_no_member_constants, lift_and_fold, pool_constants
 from .program import ACC_NAMES, REASONS, RunPlan, StepProgram, warn_once
 
-__all__ = ["ACC_NAMES", "BlockCarry", "BlockedChunk", "CPU_INDUCTOR_CONFIGS", "Carry", "CompiledChunk",
+__all__ = ["ACC_NAMES", "BlockCarry", "BlockedChunk", "CKernelChunk", "CPU_INDUCTOR_CONFIGS", "Carry", "CompiledChunk",
            "DECOMPOSITIONS", "DEFAULT_BLOCK_ELEMENTS", "ENGINE_VERSION", "MAX_BLOCK", "MIN_BLOCK",
            "NotBatchGeneric", "Packer", "PoolCarry", "REASONS", "RunPlan", "StepProgram", "block_plan",
            "cache_dir", "check_no_member_constants", "compile_available", "compile_cache_info",
            "compiled_runner", "default_block_size", "lift_and_fold", "member_dim", "plan_blocks",
-           "pool_constants", "warn_once"]
+           "pool_constants", "UnsupportedOp", "warn_once"]

@@ -197,7 +197,7 @@ class CompiledChunk:
 
     def _read_index(self) -> bool:
         """Take the key and the lifted constants from the index entry of this fingerprint, when there is
-        one and its package is on disk or in memory."""
+        one and its package or its C kernel (:mod:`~neuroadapt.sim.engine.ckernel`) is built."""
         path = self._index_path()
         if path is None or not os.path.exists(path):
             return False
@@ -207,7 +207,10 @@ class CompiledChunk:
         except Exception:  # noqa: BLE001 - an unreadable entry is a miss (it is rewritten after the trace)
             return False
         if (key, self.runners) not in _COMPILED and not os.path.exists(os.path.join(cache_dir(), f"chunk-{key}.pt2")):
-            return False
+            from .ckernel import has_kernel
+
+            if not has_kernel(key):  # neither its package nor its C kernel is built
+                return False
         dev = self._program.plan.device
         self.key, self.consts = key, [c.to(dev) for c in consts]
         return True

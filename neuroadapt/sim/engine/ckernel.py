@@ -1,0 +1,1213 @@
+"""The C kernel: the traced step written out as plain C, built with the system C compiler in seconds.
+
+AOTInductor's package (:mod:`~neuroadapt.sim.engine.compiled`) is the fastest engine for large batches,
+but building it takes 25–60 s per shape — longer than most single runs.  The C kernel is the same
+traced step (:meth:`~neuroadapt.sim.engine.CompiledChunk.trace`: an aten-level FX graph on static
+shapes) translated node by node into loops over the node's own shape and strides:
+
+* a view (``view``, ``slice``, ``select``, ``permute``, ``expand``, …) is no code: it reads its base's
+  storage at the offset and strides the trace recorded;
+* an elementwise op is one loop nest over its output (inputs broadcast by zero strides);
+* a reduction (``sum``, ``amax``, ``any``, ``all``, ``linalg_vector_norm``, ``argmax``) is a loop nest
+  over the kept dimensions around one over the reduced ones, in index order;
+* ``cat``, ``stack``, ``index``, ``gather`` are copies with computed offsets.
+
+The chunk's ``while`` loop is a C ``for`` over the steps (:func:`generate`), the buffers of one step
+live in a workspace planned once (a buffer is reused after its last reader), and the source is
+compiled with ``cc -O2 -ffp-contract=off`` (no fast-math, no contraction: every operation rounds as
+the eager engine's does; libm's ``exp``/``sin`` may differ from torch's in the last bit).  An op outside
+:data:`SUPPORTED` raises :class:`UnsupportedOp` naming it, and the caller keeps its other engines.
+
+Built libraries are cached beside the AOTInductor packages (``ckernel-<hash>.so`` in
+:func:`~neuroadapt.sim.engine.cache_dir`).
+"""
+from __future__ import annotations
+
+import ctypes
+import hashlib
+import math
+import operator
+import os
+import shutil
+import subprocess
+import tempfile
+import time as _time
+from dataclasses import dataclass
+from typing import Dict, List, Optional, Sequence, Tuple
+
+import torch
+
+Tensor = torch.Tensor
+_aten = torch.ops.aten
+
+#: Bump when the generated code's convention changes (part of the library's hash).
+CKERNEL_VERSION = "1"
+#: Flags of the build: optimised, strict IEEE arithmetic (no contraction into FMAs, no fast-math).
+CFLAGS = ("-O2", "-std=c99", "-fPIC", "-shared", "-ffp-contract=off", "-fno-fast-math", "-fno-math-errno")
+
+_CTYPES = {torch.float64: "double", torch.float32: "float", torch.int64: "int64_t", torch.int32: "int32_t",
+           torch.int16: "int16_t", torch.int8: "int8_t", torch.uint8: "uint8_t", torch.bool: "uint8_t"}
+_SHORT = {torch.float64: "f64", torch.float32: "f32", torch.int64: "i64", torch.int32: "i32", torch.int16: "i16",
+          torch.int8: "i8", torch.uint8: "u8", torch.bool: "b8"}
+
+
+class UnsupportedOp(RuntimeError):
+    """The traced step holds an operation the C kernel does not translate (its message names it)."""
+
+
+def compiler() -> Optional[str]:
+    """The C compiler used (``$CC``, else ``cc``, ``gcc`` or ``clang`` on the ``PATH``), or ``None``."""
+    cc = os.environ.get("CC")
+    if cc and shutil.which(cc.split()[0]):
+        return cc
+    for name in ("cc", "gcc", "clang"):
+        if shutil.which(name):
+            return name
+    return None
+
+
+# ============================================================================ tensors in C
+@dataclass
+class _Ref:
+    """Where a tensor's elements live: ``base[off + sum(i_d * stride_d)]``."""
+
+    base: str
+    dtype: torch.dtype
+    shape: Tuple[int, ...]
+    stride: Tuple[int, ...]
+    off: int
+
+    @property
+    def ctype(self) -> str:
+        return _CTYPES[self.dtype]
+
+    def at(self, idx: Sequence[str], out_shape: Optional[Sequence[int]] = None) -> str:
+        """The C lvalue at loop indices ``idx`` (one per dim of ``out_shape``, broadcast from the right)."""
+        n = len(out_shape) if out_shape is not None else len(self.shape)
+        lead = n - len(self.shape)
+        terms = [str(self.off)] if self.off else []
+        for d, (size, st) in enumerate(zip(self.shape, self.stride)):
+            if size == 1 or st == 0:
+                continue
+            v = idx[d + lead]
+            terms.append(v if st == 1 else f"{v}*{st}")
+        return f"{self.base}[{' + '.join(terms) if terms else '0'}]"
+
+
+def _literal(v, dtype: torch.dtype) -> str:
+    """A C literal of Python number ``v`` in ``dtype`` (floats in hexadecimal: exact)."""
+    if isinstance(v, bool):
+        v = int(v)
+    if dtype.is_floating_point:
+        v = float(v)
+        if math.isnan(v):
+            return "NAN"
+        if math.isinf(v):
+            return "INFINITY" if v > 0 else "(-INFINITY)"
+        if dtype == torch.float32:
+            v = float(torch.tensor(v, dtype=torch.float32))
+            return f"((float){v.hex()})"
+        return f"({v.hex()})"
+    if dtype == torch.bool:
+        return "1" if v else "0"
+    v = int(v)
+    if v == -2 ** 63:
+        return "INT64_MIN"
+    return f"((int64_t){v}LL)" if dtype == torch.int64 else f"(({_CTYPES[dtype]}){v})"
+
+
+def _loops(shape: Sequence[int], body: List[str], var: str = "i") -> Tuple[List[str], List[str]]:
+    """``(lines, index names)`` of a loop nest over ``shape`` around ``body`` (dims of size 1 get index 0)."""
+    lines, names, depth = [], [], 0
+    for d, n in enumerate(shape):
+        if n == 1:
+            names.append("0")
+            continue
+        nm = f"{var}{d}"
+        names.append(nm)
+        lines.append("  " * depth + f"for (int64_t {nm} = 0; {nm} < {n}; ++{nm}) {{")
+        depth += 1
+    return lines, names
+
+
+def _close(lines: List[str], opened: int) -> None:
+    for d in reversed(range(opened)):
+        lines.append("  " * d + "}")
+
+
+def _nloops(lines: List[str]) -> int:
+    return sum(1 for ln in lines if ln.lstrip().startswith("for ("))
+
+
+# ============================================================================ ops
+def _promote(*vals) -> torch.dtype:
+    """The dtype torch computes a binary/ternary op in (tensors by dtype and dimensionality, numbers)."""
+    args = []
+    for v in vals:
+        if isinstance(v, _Ref):
+            args.append(torch.empty((1,) * len(v.shape), dtype=v.dtype) if v.shape else torch.empty((), dtype=v.dtype))
+        else:
+            args.append(v)
+    out = args[0] if isinstance(args[0], torch.Tensor) else torch.tensor(args[0])
+    for a in args[1:]:
+        out = torch.empty((1,) * max(out.ndim, getattr(a, "ndim", 0)) if (out.ndim or getattr(a, "ndim", 0)) else (),
+                          dtype=torch.result_type(out, a))
+    return out.dtype
+
+
+def _val(v, idx, shape, ct: str, dtype: torch.dtype) -> str:
+    """Operand ``v`` (a :class:`_Ref` or a number) read at ``idx`` as C type ``ct``."""
+    if isinstance(v, _Ref):
+        x = v.at(idx, shape)
+        return x if v.ctype == ct and v.dtype != torch.bool else f"(({ct}){x})"
+    return _literal(v, dtype)
+
+
+def _f(dtype: torch.dtype, name: str) -> str:
+    return name + ("f" if dtype == torch.float32 else "")
+
+
+def _unary(fn):
+    def emit(x, ct, dt):
+        return fn(x, ct, dt)
+    return emit
+
+
+def _pow_scalar(x, e, dt):
+    # ATen's pow(Tensor, Scalar) special cases (pow_tensor_scalar_optimized_kernel and pow_out)
+    e = float(e)
+    if e == 2.0:
+        return f"({x}*{x})"
+    if e == 3.0:
+        return f"({x}*{x}*{x})"
+    if e == 0.5:
+        return f"{_f(dt, 'sqrt')}({x})"
+    if e == -0.5:
+        return f"(1/{_f(dt, 'sqrt')}({x}))"
+    if e == -1.0:
+        return f"(1/{x})"
+    if e == -2.0:
+        return f"(1/({x}*{x}))"
+    if e == 1.0:
+        return f"({x})"
+    if e == 0.0:
+        return "1"
+    return f"{_f(dt, 'pow')}({x}, {_literal(e, dt)})"
+
+
+_ELEMENTWISE_1 = {
+    _aten.neg.default: lambda x, dt: f"(-{x})",
+    _aten.abs.default: lambda x, dt: f"{_f(dt, 'fabs')}({x})" if dt.is_floating_point else f"({x} < 0 ? -{x} : {x})",
+    _aten.sin.default: lambda x, dt: f"{_f(dt, 'sin')}({x})",
+    _aten.cos.default: lambda x, dt: f"{_f(dt, 'cos')}({x})",
+    _aten.tan.default: lambda x, dt: f"{_f(dt, 'tan')}({x})",
+    _aten.exp.default: lambda x, dt: f"{_f(dt, 'exp')}({x})",
+    _aten.expm1.default: lambda x, dt: f"{_f(dt, 'expm1')}({x})",
+    _aten.log1p.default: lambda x, dt: f"{_f(dt, 'log1p')}({x})",
+    _aten.exp2.default: lambda x, dt: f"{_f(dt, 'exp2')}({x})",
+    _aten.asin.default: lambda x, dt: f"{_f(dt, 'asin')}({x})",
+    _aten.acos.default: lambda x, dt: f"{_f(dt, 'acos')}({x})",
+    _aten.sinh.default: lambda x, dt: f"{_f(dt, 'sinh')}({x})",
+    _aten.cosh.default: lambda x, dt: f"{_f(dt, 'cosh')}({x})",
+    _aten.log.default: lambda x, dt: f"{_f(dt, 'log')}({x})",
+    _aten.sqrt.default: lambda x, dt: f"{_f(dt, 'sqrt')}({x})",
+    _aten.rsqrt.default: lambda x, dt: f"(1/{_f(dt, 'sqrt')}({x}))",
+    _aten.tanh.default: lambda x, dt: f"{_f(dt, 'tanh')}({x})",
+    _aten.atan.default: lambda x, dt: f"{_f(dt, 'atan')}({x})",
+    _aten.sigmoid.default: lambda x, dt: f"(1/(1+{_f(dt, 'exp')}(-{x})))",
+    _aten.reciprocal.default: lambda x, dt: f"(1/{x})",
+    _aten.round.default: lambda x, dt: f"{_f(dt, 'nearbyint')}({x})" if dt.is_floating_point else f"({x})",
+    _aten.floor.default: lambda x, dt: f"{_f(dt, 'floor')}({x})" if dt.is_floating_point else f"({x})",
+    _aten.ceil.default: lambda x, dt: f"{_f(dt, 'ceil')}({x})" if dt.is_floating_point else f"({x})",
+    _aten.trunc.default: lambda x, dt: f"{_f(dt, 'trunc')}({x})" if dt.is_floating_point else f"({x})",
+    _aten.sign.default: lambda x, dt: f"(({x} > 0) - ({x} < 0))",
+    _aten.bitwise_not.default: lambda x, dt: f"(!{x})" if dt == torch.bool else f"(~{x})",
+    _aten.logical_not.default: lambda x, dt: f"(!{x})",
+    _aten.isnan.default: lambda x, dt: f"isnan({x})" if dt.is_floating_point else "0",
+    _aten.isinf.default: lambda x, dt: f"isinf({x})" if dt.is_floating_point else "0",
+    _aten.isfinite.default: lambda x, dt: f"isfinite({x})" if dt.is_floating_point else "1",
+}
+#: unary ops whose result is bool while the operand keeps its own type
+_PREDICATES_1 = {_aten.isnan.default, _aten.isinf.default, _aten.isfinite.default, _aten.logical_not.default}
+
+
+def _maxmin(a, b, dt, op):
+    if dt.is_floating_point:
+        return f"((isnan({a}) || isnan({b})) ? NAN : ({a} {op} {b} ? {a} : {b}))"
+    return f"({a} {op} {b} ? {a} : {b})"
+
+
+def _floordiv(a, b, dt):
+    return f"na_floordiv_{_SHORT[dt]}({a}, {b})"
+
+
+def _remainder(a, b, dt):
+    return f"na_rem_{_SHORT[dt]}({a}, {b})"
+
+
+_ELEMENTWISE_2 = {
+    "add": lambda a, b, dt: f"({a} + {b})",
+    "sub": lambda a, b, dt: f"({a} - {b})",
+    "mul": lambda a, b, dt: f"({a} * {b})",
+    "div": lambda a, b, dt: f"({a} / {b})",
+    "maximum": lambda a, b, dt: _maxmin(a, b, dt, ">"),
+    "minimum": lambda a, b, dt: _maxmin(a, b, dt, "<"),
+    "floor_divide": _floordiv,
+    "remainder": _remainder,
+    "bitwise_and": lambda a, b, dt: f"({a} & {b})",
+    "bitwise_or": lambda a, b, dt: f"({a} | {b})",
+    "bitwise_xor": lambda a, b, dt: f"({a} ^ {b})",
+    "logical_and": lambda a, b, dt: f"({a} && {b})",
+    "logical_or": lambda a, b, dt: f"({a} || {b})",
+    "__lshift__": lambda a, b, dt: f"({a} << {b})",
+    "__rshift__": lambda a, b, dt: f"({a} >> {b})",
+    "atan2": lambda a, b, dt: f"{_f(dt, 'atan2')}({a}, {b})",
+    "pow": lambda a, b, dt: f"{_f(dt, 'pow')}({a}, {b})",
+    "tanh_backward": lambda a, b, dt: f"({a} * (1 - {b} * {b}))",
+    "rsub": lambda a, b, dt: f"({b} - {a})",
+}
+_COMPARE = {"eq": "==", "ne": "!=", "ge": ">=", "gt": ">", "le": "<=", "lt": "<"}
+_LOGICAL = {"logical_and", "logical_or"}
+
+_VIEWS = {_aten.view.default, _aten._unsafe_view.default, _aten.slice.Tensor, _aten.select.int,
+          _aten.expand.default, _aten.permute.default, _aten.t.default, _aten.transpose.int, _aten.squeeze.dim,
+          _aten.squeeze.dims, _aten.squeeze.default, _aten.unsqueeze.default, _aten.alias.default,
+          _aten.diagonal.default, _aten.as_strided.default, _aten.detach.default, _aten.reshape.default,
+          _aten.view_as_real.default if hasattr(_aten, "view_as_real") else _aten.alias.default}
+_LIST_VIEWS = {_aten.unbind.int, _aten.split.Tensor, _aten.split_with_sizes.default, _aten.chunk.default}
+_FILLS = {_aten.ones_like.default: 1, _aten.zeros_like.default: 0, _aten.full_like.default: None,
+          _aten.full.default: None, _aten.zeros.default: 0, _aten.ones.default: 1, _aten.scalar_tensor.default: None,
+          _aten.empty.memory_format: 0, _aten.empty_like.default: 0, _aten.new_zeros.default: 0,
+          _aten.new_ones.default: 1, _aten.new_full.default: None, _aten.new_empty.default: 0,
+          _aten.empty_strided.default: 0}
+_COPIES = {_aten._to_copy.default, _aten.clone.default, _aten.lift_fresh_copy.default, _aten.copy.default,
+           _aten.contiguous.default if hasattr(_aten, "contiguous") else _aten.clone.default}
+_REDUCTIONS = {_aten.sum.dim_IntList, _aten.sum.default, _aten.amax.default, _aten.amin.default, _aten.any.dim,
+               _aten.any.default, _aten.all.dim, _aten.all.default, _aten.linalg_vector_norm.default,
+               _aten.argmax.default, _aten.argmin.default, _aten.mean.dim, _aten.mean.default, _aten.prod.dim_int,
+               _aten.any.dims, _aten.all.dims}
+_OTHER = {_aten.cat.default, _aten.stack.default, _aten.where.self, _aten.index.Tensor, _aten.gather.default,
+          _aten.index_select.default, _aten.flip.default,
+          _aten.arange.default, _aten.arange.start, _aten.arange.start_step, _aten.mm.default, _aten.bmm.default,
+          _aten.addmm.default, _aten.mv.default, _aten.clamp.default, _aten.clamp_min.default, _aten.clamp_max.default,
+          _aten.pow.Tensor_Scalar, _aten.pow.Tensor_Tensor, _aten.pow.Scalar, _aten.where.ScalarSelf,
+          _aten.where.ScalarOther, _aten.where.Scalar, operator.getitem}
+
+
+def _binary_name(target) -> Optional[str]:
+    name = target._schema.name.split("::")[1] if hasattr(target, "_schema") else ""
+    if name in _ELEMENTWISE_2 or name in _COMPARE:
+        return name
+    return None
+
+
+def supported(target) -> bool:
+    """Whether the C kernel translates the graph operation ``target``."""
+    if target in _VIEWS or target in _LIST_VIEWS or target in _FILLS or target in _COPIES or target in _REDUCTIONS:
+        return True
+    if target in _ELEMENTWISE_1 or target in _OTHER:
+        return True
+    return hasattr(target, "_schema") and _binary_name(target) is not None and not target._schema.is_mutable
+
+
+# ============================================================================ workspace planning
+class _Workspace:
+    """First-fit buffers per dtype, each freed after its last reader."""
+
+    def __init__(self):
+        self.top: Dict[torch.dtype, int] = {}
+        self.free: Dict[torch.dtype, List[Tuple[int, int]]] = {}
+
+    def alloc(self, dtype: torch.dtype, n: int) -> int:
+        n = max(1, int(n))
+        fl = self.free.setdefault(dtype, [])
+        for j, (o, s) in enumerate(fl):
+            if s >= n:
+                if s == n:
+                    fl.pop(j)
+                else:
+                    fl[j] = (o + n, s - n)
+                return o
+        o = self.top.get(dtype, 0)
+        self.top[dtype] = o + n
+        return o
+
+    def release(self, dtype: torch.dtype, off: int, n: int) -> None:
+        fl = self.free.setdefault(dtype, [])
+        fl.append((off, max(1, int(n))))
+        fl.sort()
+        merged: List[Tuple[int, int]] = []
+        for o, s in fl:
+            if merged and merged[-1][0] + merged[-1][1] == o:
+                merged[-1] = (merged[-1][0], merged[-1][1] + s)
+            else:
+                merged.append((o, s))
+        self.free[dtype] = merged
+
+
+def _aliases(a: Tensor, b: Tensor) -> bool:
+    """Whether two (fake) tensors share a storage."""
+    from torch.multiprocessing.reductions import StorageWeakRef
+
+    return StorageWeakRef(a.untyped_storage()) == StorageWeakRef(b.untyped_storage())
+
+
+def _extent(v: Tensor) -> int:
+    """Elements of storage a tensor of this shape/strides/offset spans."""
+    if v.numel() == 0:
+        return 0
+    return int(v.storage_offset()) + 1 + sum((s - 1) * st for s, st in zip(v.shape, v.stride()))
+
+
+# ============================================================================ the generator
+_PRELUDE = r"""
+#include <stdint.h>
+#include <math.h>
+#include <string.h>
+static inline int64_t na_floordiv_i64(int64_t a, int64_t b) { int64_t q = a / b; if ((a % b != 0) && ((a < 0) != (b < 0))) q -= 1; return q; }
+static inline int64_t na_rem_i64(int64_t a, int64_t b) { int64_t r = a % b; if (r != 0 && ((r < 0) != (b < 0))) r += b; return r; }
+static inline int32_t na_floordiv_i32(int32_t a, int32_t b) { int32_t q = a / b; if ((a % b != 0) && ((a < 0) != (b < 0))) q -= 1; return q; }
+static inline int32_t na_rem_i32(int32_t a, int32_t b) { int32_t r = a % b; if (r != 0 && ((r < 0) != (b < 0))) r += b; return r; }
+static inline double na_rem_f64(double a, double b) { double m = fmod(a, b); if (m != 0 && ((b < 0) != (m < 0))) m += b; return m; }
+static inline float na_rem_f32(float a, float b) { float m = fmodf(a, b); if (m != 0 && ((b < 0) != (m < 0))) m += b; return m; }
+static inline double na_floordiv_f64(double a, double b) {
+  if (b == 0) return a / b;
+  double mod = fmod(a, b); double div = (a - mod) / b;
+  if ((mod != 0) && ((b < 0) != (mod < 0))) div -= 1.0;
+  double fd; if (div != 0) { fd = floor(div); if (div - fd > 0.5) fd += 1.0; } else { fd = copysign(0.0, a / b); }
+  return fd; }
+static inline float na_floordiv_f32(float a, float b) {
+  if (b == 0) return a / b;
+  float mod = fmodf(a, b); float div = (a - mod) / b;
+  if ((mod != 0) && ((b < 0) != (mod < 0))) div -= 1.0f;
+  float fd; if (div != 0) { fd = floorf(div); if (div - fd > 0.5f) fd += 1.0f; } else { fd = copysignf(0.0f, a / b); }
+  return fd; }
+"""
+
+
+class _Gen:
+    def __init__(self, gm: torch.fx.GraphModule):
+        self.gm = gm
+        self.refs: Dict[torch.fx.Node, object] = {}
+        self.lines: List[str] = []
+        self.ws = _Workspace()
+        self.storage_of: Dict[torch.fx.Node, torch.fx.Node] = {}  # node -> node owning its storage
+        self.owned: Dict[torch.fx.Node, Tuple[torch.dtype, int, int]] = {}  # owner -> (dtype, off, n)
+        self.last_use: Dict[torch.fx.Node, int] = {}
+        self.inputs: List[torch.fx.Node] = []
+
+    # ---------------------------------------------------------------- helpers
+    def fail(self, n, why: str):
+        raise UnsupportedOp(f"{why} ({n.target} at node {n.name})")
+
+    def ref(self, a):
+        if isinstance(a, torch.fx.Node):
+            r = self.refs[a]
+            if not isinstance(r, _Ref):
+                raise UnsupportedOp(f"node {a.name} is not a tensor")
+            return r
+        return a
+
+    def fresh(self, n, val: Tensor) -> _Ref:
+        if val.dtype not in _CTYPES:
+            self.fail(n, f"dtype {val.dtype}")
+        size = _extent(val)
+        off = self.ws.alloc(val.dtype, size)
+        self.owned[n] = (val.dtype, off, size)
+        self.storage_of[n] = n
+        r = _Ref(f"w_{_SHORT[val.dtype]}", val.dtype, tuple(val.shape), tuple(val.stride()), off)
+        self.refs[n] = r
+        return r
+
+    def emit(self, lines: List[str]) -> None:
+        self.lines.append("  {")
+        self.lines.extend("    " + ln for ln in lines)
+        self.lines.append("  }")
+
+    def elementwise(self, out: _Ref, expr_at) -> None:
+        """One loop nest over ``out``: ``out[i] = expr_at(idx)``."""
+        lines, idx = _loops(out.shape, [])
+        depth = _nloops(lines)
+        lines.append("  " * depth + f"{out.at(idx)} = ({out.ctype})({expr_at(idx)});")
+        _close(lines, depth)
+        self.emit(lines)
+
+    # ---------------------------------------------------------------- node kinds
+    def view(self, n, base_node, val: Tensor):
+        base = self.refs[base_node]
+        root = self.storage_of[base_node]
+        self.storage_of[n] = root
+        # storage offsets are absolute in the base storage: rebase on the root buffer's start
+        root_val = root.meta["val"] if root.op != "placeholder" else root.meta["val"]
+        start = base.off - self._meta(base_node).storage_offset()
+        self.refs[n] = _Ref(base.base, val.dtype, tuple(val.shape), tuple(val.stride()),
+                            start + int(val.storage_offset()))
+        del root_val
+
+    def _meta(self, n) -> Tensor:
+        v = n.meta.get("val")
+        if not isinstance(v, torch.Tensor):
+            raise UnsupportedOp(f"node {n.name} has no tensor meta")
+        return v
+
+    def node(self, n, pos: int):
+        t = n.target
+        val = n.meta.get("val")
+        args = n.args
+        kw = n.kwargs
+        if t is operator.getitem:
+            src, i = args
+            sv = self.refs[src]
+            if isinstance(sv, list):
+                self.refs[n] = sv[i]
+                self.storage_of[n] = self.storage_of[src]
+                return
+            self.fail(n, "getitem of a non-list")
+        if isinstance(t, torch._ops.OpOverload) and t._schema.is_mutable:
+            self.fail(n, "in-place operation")
+        if t in _VIEWS:
+            if t is _aten.reshape.default and not _aliases(val, self._meta(args[0])):
+                return self.reshape_copy(n, val)
+            return self.view(n, args[0], val)
+        if t in _LIST_VIEWS:
+            base = self.refs[args[0]]
+            bval = self._meta(args[0])
+            start = base.off - bval.storage_offset()
+            self.refs[n] = [_Ref(base.base, v.dtype, tuple(v.shape), tuple(v.stride()), start + int(v.storage_offset()))
+                            for v in val]
+            self.storage_of[n] = self.storage_of[args[0]]
+            return
+        if not isinstance(val, torch.Tensor):
+            self.fail(n, "an operation without one tensor result")
+        if t in _FILLS:
+            out = self.fresh(n, val)
+            fill = _FILLS[t]
+            if fill is None:
+                fill = args[0] if t is _aten.scalar_tensor.default else args[-1]
+                if t is _aten.full_like.default:
+                    fill = args[1]
+                elif t is _aten.full.default:
+                    fill = args[1]
+                elif t is _aten.new_full.default:
+                    fill = args[2]
+            if isinstance(fill, torch.fx.Node):
+                self.fail(n, "a fill value that is a tensor")
+            return self.elementwise(out, lambda idx: _literal(fill, val.dtype))
+        if t in _COPIES:
+            src = self.ref(args[1] if t is _aten.copy.default else args[0])
+            out = self.fresh(n, val)
+            return self.elementwise(out, lambda idx: self._cast(src, idx, out))
+        if t in _ELEMENTWISE_1:
+            x = self.ref(args[0])
+            out = self.fresh(n, val)
+            dt = x.dtype if t in _PREDICATES_1 else val.dtype
+            ct = _CTYPES[dt]
+            return self.elementwise(out, lambda idx: _ELEMENTWISE_1[t](_val(x, idx, out.shape, ct, dt), dt))
+        if t in (_aten.pow.Tensor_Scalar,):
+            x = self.ref(args[0])
+            out = self.fresh(n, val)
+            ct = _CTYPES[val.dtype]
+            return self.elementwise(out, lambda idx: _pow_scalar(_val(x, idx, out.shape, ct, val.dtype), args[1],
+                                                                val.dtype))
+        if t in (_aten.clamp_min.default, _aten.clamp_max.default, _aten.clamp.default):
+            return self.clamp(n, val)
+        if t in (_aten.where.self, _aten.where.ScalarSelf, _aten.where.ScalarOther, _aten.where.Scalar):
+            c, a, b = (self.ref(x) for x in args)
+            out = self.fresh(n, val)
+            ct = _CTYPES[val.dtype]
+            return self.elementwise(out, lambda idx: f"({_val(c, idx, out.shape, 'uint8_t', torch.bool)} ? "
+                                                     f"{_val(a, idx, out.shape, ct, val.dtype)} : "
+                                                     f"{_val(b, idx, out.shape, ct, val.dtype)})")
+        if t in _REDUCTIONS:
+            return self.reduction(n, val)
+        if t is _aten.cat.default:
+            return self.cat(n, val, [self.ref(x) for x in args[0]], args[1] if len(args) > 1 else kw.get("dim", 0))
+        if t is _aten.stack.default:
+            return self.stack(n, val, [self.ref(x) for x in args[0]], args[1] if len(args) > 1 else kw.get("dim", 0))
+        if t is _aten.index.Tensor:
+            return self.index(n, val)
+        if t is _aten.gather.default:
+            return self.gather(n, val)
+        if t is _aten.index_select.default:
+            return self.index_select(n, val)
+        if t is _aten.flip.default:
+            x = self.ref(n.args[0])
+            dims = {d % len(x.shape) for d in n.args[1]}
+            out = self.fresh(n, val)
+            return self.elementwise(out, lambda idx: x.at([f"({x.shape[d] - 1} - {i})" if d in dims and i != "0" else i
+                                                           for d, i in enumerate(idx)]))
+        if t in (_aten.arange.default, _aten.arange.start, _aten.arange.start_step):
+            return self.arange(n, val)
+        if t in (_aten.mm.default, _aten.bmm.default, _aten.mv.default, _aten.addmm.default):
+            return self.matmul(n, val)
+        name = _binary_name(t) if hasattr(t, "_schema") else None
+        if name is not None:
+            return self.binary(n, val, name)
+        self.fail(n, "operation not translated to C")
+
+    def _cast(self, src: _Ref, idx, out: _Ref) -> str:
+        return _conv(src.at(idx, out.shape), src.dtype, out.dtype)
+
+    def binary(self, n, val, name):
+        a, b = self.ref(n.args[0]), self.ref(n.args[1]) if len(n.args) > 1 else None
+        if b is None:
+            self.fail(n, "binary op without a second operand")
+        alpha = n.kwargs.get("alpha", n.args[2] if len(n.args) > 2 and name in ("add", "sub", "rsub") else 1)
+        out = self.fresh(n, val)
+        if name in _COMPARE:
+            dt = _promote(a, b)
+            ct = _CTYPES[dt]
+            op = _COMPARE[name]
+            return self.elementwise(out, lambda idx: f"({_val(a, idx, out.shape, ct, dt)} {op} "
+                                                     f"{_val(b, idx, out.shape, ct, dt)})")
+        dt = val.dtype if name not in _LOGICAL else _promote(a, b)
+        ct = _CTYPES[dt]
+        fn = _ELEMENTWISE_2[name]
+
+        def expr(idx):
+            xa, xb = _val(a, idx, out.shape, ct, dt), _val(b, idx, out.shape, ct, dt)
+            if alpha != 1 and name in ("add", "sub"):
+                xb = f"({_literal(alpha, dt)} * {xb})"
+            if alpha != 1 and name == "rsub":
+                xa = f"({_literal(alpha, dt)} * {xa})"
+            if dt == torch.bool and name in ("add", "mul"):
+                return f"({xa} {'|' if name == 'add' else '&'} {xb})"
+            return fn(xa, xb, dt)
+
+        return self.elementwise(out, expr)
+
+    def clamp(self, n, val):
+        t = n.target
+        x = self.ref(n.args[0])
+        lo = hi = None
+        if t is _aten.clamp_min.default:
+            lo = n.args[1]
+        elif t is _aten.clamp_max.default:
+            hi = n.args[1]
+        else:
+            lo = n.args[1] if len(n.args) > 1 else n.kwargs.get("min")
+            hi = n.args[2] if len(n.args) > 2 else n.kwargs.get("max")
+        if isinstance(lo, torch.fx.Node) or isinstance(hi, torch.fx.Node):
+            self.fail(n, "clamp bounds that are tensors")
+        out = self.fresh(n, val)
+        dt = val.dtype
+        ct = _CTYPES[dt]
+
+        def expr(idx):
+            e = _val(x, idx, out.shape, ct, dt)
+            if lo is not None:
+                L = _literal(lo, dt)
+                e = f"({e} < {L} ? {L} : {e})" if not dt.is_floating_point else f"(isnan({e}) ? {e} : ({e} < {L} ? {L} : {e}))"
+            if hi is not None:
+                H = _literal(hi, dt)
+                e = f"({e} > {H} ? {H} : {e})" if not dt.is_floating_point else f"(isnan({e}) ? {e} : ({e} > {H} ? {H} : {e}))"
+            return e
+
+        # torch: clamp(x, lo, hi) = min(max(x, lo), hi)
+        return self.elementwise(out, expr)
+
+    def reduction(self, n, val):
+        t = n.target
+        x = self.ref(n.args[0])
+        nd = len(x.shape)
+        a, kw = n.args, n.kwargs
+        keep = False
+        ord_ = 2.0
+        arg_like = t in (_aten.argmax.default, _aten.argmin.default)
+        if t in (_aten.sum.default, _aten.any.default, _aten.all.default, _aten.mean.default):
+            dims = None
+        elif t is _aten.linalg_vector_norm.default:
+            ord_ = float(a[1] if len(a) > 1 else kw.get("ord", 2))
+            dims = a[2] if len(a) > 2 else kw.get("dim")
+            keep = a[3] if len(a) > 3 else kw.get("keepdim", False)
+        else:
+            dims = a[1] if len(a) > 1 else kw.get("dim")
+            keep = a[2] if len(a) > 2 else kw.get("keepdim", False)
+        if arg_like and dims is None and nd > 1:
+            self.fail(n, "argmax over a flattened tensor of several dims")
+        if dims is None or (isinstance(dims, (list, tuple)) and len(dims) == 0 and
+                            t in (_aten.sum.dim_IntList, _aten.mean.dim)):
+            dims = list(range(nd))
+        if isinstance(dims, int):
+            dims = [dims]
+        red = sorted({d % nd for d in dims}) if nd else []
+        kept = [d for d in range(nd) if d not in red]
+        out = self.fresh(n, val)
+        acc_t = x.dtype if arg_like else val.dtype
+        ct = _CTYPES[acc_t]
+        is_float = acc_t.is_floating_point
+        if t in (_aten.sum.dim_IntList, _aten.sum.default, _aten.mean.dim, _aten.mean.default):
+            init, upd = "0", "acc = acc + v;"
+        elif t is _aten.prod.dim_int:
+            init, upd = "1", "acc = acc * v;"
+        elif t in (_aten.amax.default, _aten.amin.default):
+            op = ">" if t is _aten.amax.default else "<"
+            init = ("(-INFINITY)" if op == ">" else "INFINITY") if is_float else ("INT64_MIN" if op == ">" else "INT64_MAX")
+            upd = f"if (isnan(v) || v {op} acc) acc = v;" if is_float else f"if (v {op} acc) acc = v;"
+        elif t in (_aten.any.dim, _aten.any.default, _aten.any.dims):
+            init, upd = "0", "acc = acc | (v != 0);"
+        elif t in (_aten.all.dim, _aten.all.default, _aten.all.dims):
+            init, upd = "1", "acc = acc & (v != 0);"
+        elif t is _aten.linalg_vector_norm.default:
+            if ord_ == 2:
+                init, upd = "0", "acc = acc + v * v;"
+            elif ord_ == 1:
+                init, upd = "0", f"acc = acc + {_f(acc_t, 'fabs')}(v);"
+            elif math.isinf(ord_) and ord_ > 0:
+                init, upd = "0", f"{{ {ct} a_ = {_f(acc_t, 'fabs')}(v); if (isnan(a_) || a_ > acc) acc = a_; }}"
+            else:
+                self.fail(n, f"vector norm of order {ord_}")
+        elif arg_like:
+            op = ">" if t is _aten.argmax.default else "<"
+            init = ("(-INFINITY)" if op == ">" else "INFINITY") if is_float else ("INT64_MIN" if op == ">" else "INT64_MAX")
+            pos = f"r{red[0]}" if red and x.shape[red[0]] != 1 else "0"
+            if is_float:
+                upd = (f"if (!nan_ && (isnan(v) || v {op} acc)) {{ acc = v; arg = {pos}; if (isnan(v)) nan_ = 1; }}")
+            else:
+                upd = f"if (v {op} acc) {{ acc = v; arg = {pos}; }}"
+        else:
+            self.fail(n, "reduction")
+        idx = ["0"] * nd
+        lines: List[str] = []
+        depth = 0
+        for d in kept:
+            if x.shape[d] != 1:
+                idx[d] = f"i{d}"
+                lines.append("  " * depth + f"for (int64_t i{d} = 0; i{d} < {x.shape[d]}; ++i{d}) {{")
+                depth += 1
+        outer = depth
+        lines.append("  " * depth + f"{ct} acc = {init};" + (" int64_t arg = 0; int nan_ = 0;" if arg_like else ""))
+        for d in red:
+            if x.shape[d] != 1:
+                idx[d] = f"r{d}"
+                lines.append("  " * depth + f"for (int64_t r{d} = 0; r{d} < {x.shape[d]}; ++r{d}) {{")
+                depth += 1
+        lines.append("  " * depth + f"{{ {ct} v = ({ct}){x.at(idx)}; {upd} }}")
+        for d in reversed(range(outer, depth)):
+            lines.append("  " * d + "}")
+        depth = outer
+        oidx = [idx[d] if d in kept else "0" for d in range(nd)] if keep else [idx[d] for d in kept]
+        o = out.at(oidx)
+        if t in (_aten.mean.dim, _aten.mean.default):
+            cnt = int(math.prod(x.shape[d] for d in red))
+            res = f"acc / {_literal(cnt, acc_t)}"
+        elif t is _aten.linalg_vector_norm.default and ord_ == 2:
+            res = f"{_f(acc_t, 'sqrt')}(acc)"
+        elif arg_like:
+            res = "arg"
+        else:
+            res = "acc"
+        lines.append("  " * depth + f"{o} = ({out.ctype})({res});")
+        _close(lines, depth)
+        self.emit(lines)
+
+    def cat(self, n, val, parts: List[_Ref], dim: int):
+        out = self.fresh(n, val)
+        nd = len(out.shape)
+        dim = dim % nd
+        lines: List[str] = []
+        off = 0
+        for p in parts:
+            if len(p.shape) == 1 and p.shape[0] == 0:
+                continue
+            if p.shape[dim] == 0:
+                continue
+            body, idx = _loops(p.shape, [])
+            depth = _nloops(body)
+            oidx = list(idx)
+            oidx[dim] = f"({idx[dim]} + {off})" if off else idx[dim]
+            shifted = _Ref(out.base, out.dtype, out.shape, out.stride, out.off)
+            body.append("  " * depth + f"{shifted.at(oidx)} = ({out.ctype}){_conv(p.at(idx), p.dtype, out.dtype)};")
+            _close(body, depth)
+            lines.append("{")
+            lines.extend("  " + b for b in body)
+            lines.append("}")
+            off += p.shape[dim]
+        self.emit(lines)
+
+    def stack(self, n, val, parts: List[_Ref], dim: int):
+        out = self.fresh(n, val)
+        nd = len(out.shape)
+        dim = dim % nd
+        lines: List[str] = []
+        for j, p in enumerate(parts):
+            body, idx = _loops(p.shape, [])
+            depth = _nloops(body)
+            oidx = list(idx[:dim]) + [str(j)] + list(idx[dim:])
+            body.append("  " * depth + f"{out.at(oidx)} = ({out.ctype}){_conv(p.at(idx), p.dtype, out.dtype)};")
+            _close(body, depth)
+            lines.append("{")
+            lines.extend("  " + b for b in body)
+            lines.append("}")
+        self.emit(lines)
+
+    def index(self, n, val):
+        x = self.ref(n.args[0])
+        indices = list(n.args[1])
+        pos = [i for i, v in enumerate(indices) if v is not None]
+        if not pos or pos != list(range(pos[0], pos[-1] + 1)):
+            self.fail(n, "advanced indexing with separated index tensors")
+        irefs = [self.ref(indices[i]) for i in pos]
+        if any(r.dtype not in (torch.int64, torch.int32) for r in irefs):
+            self.fail(n, "boolean-mask indexing")
+        out = self.fresh(n, val)
+        nb = len(out.shape) - (len(x.shape) - len(pos))  # broadcast index dims
+        p0 = pos[0]
+        bshape = out.shape[p0:p0 + nb]
+        lines, idx = _loops(out.shape, [])
+        depth = _nloops(lines)
+        bidx = idx[p0:p0 + nb]
+        xi = []
+        for d in range(len(x.shape)):
+            if d < p0:
+                xi.append(idx[d])
+            elif d in pos:
+                r = irefs[pos.index(d)]
+                v = f"k{d}"
+                lines.append("  " * depth + f"int64_t {v} = (int64_t){r.at(bidx, bshape)};")
+                lines.append("  " * depth + f"if ({v} < 0) {v} += {x.shape[d]};")
+                lines.append("  " * depth + f"if ({v} < 0 || {v} >= {x.shape[d]}) {{ *err = 1; {v} = 0; }}")
+                xi.append(v)
+            else:
+                xi.append(idx[d - len(pos) + nb])
+        lines.append("  " * depth + f"{out.at(idx)} = {x.at(xi)};")
+        _close(lines, depth)
+        self.emit(lines)
+
+    def gather(self, n, val):
+        x = self.ref(n.args[0])
+        dim = n.args[1] % max(1, len(x.shape))
+        ix = self.ref(n.args[2])
+        out = self.fresh(n, val)
+        lines, idx = _loops(out.shape, [])
+        depth = _nloops(lines)
+        lines.append("  " * depth + f"int64_t g = (int64_t){ix.at(idx)};")
+        lines.append("  " * depth + f"if (g < 0) g += {x.shape[dim]};")
+        lines.append("  " * depth + f"if (g < 0 || g >= {x.shape[dim]}) {{ *err = 1; g = 0; }}")
+        xi = list(idx)
+        xi[dim] = "g"
+        lines.append("  " * depth + f"{out.at(idx)} = {_Ref(x.base, x.dtype, x.shape, x.stride, x.off).at(xi)};")
+        _close(lines, depth)
+        self.emit(lines)
+
+    def index_select(self, n, val):
+        x = self.ref(n.args[0])
+        dim = n.args[1] % max(1, len(x.shape))
+        ix = self.ref(n.args[2])
+        out = self.fresh(n, val)
+        lines, idx = _loops(out.shape, [])
+        depth = _nloops(lines)
+        lines.append("  " * depth + f"int64_t g = (int64_t){ix.at([idx[dim]] if ix.shape else [])};")
+        lines.append("  " * depth + f"if (g < 0) g += {x.shape[dim]};")
+        lines.append("  " * depth + f"if (g < 0 || g >= {x.shape[dim]}) {{ *err = 1; g = 0; }}")
+        xi = list(idx)
+        xi[dim] = "g"
+        X = _Ref(x.base, x.dtype, tuple(max(2, s) if d == dim else s for d, s in enumerate(x.shape)), x.stride, x.off)
+        lines.append("  " * depth + f"{out.at(idx)} = {X.at(xi)};")
+        _close(lines, depth)
+        self.emit(lines)
+
+    def arange(self, n, val):
+        t = n.target
+        a = n.args
+        if t is _aten.arange.default:
+            start, step = 0, 1
+        elif t is _aten.arange.start:
+            start, step = a[0], 1
+        else:
+            start, step = a[0], (a[2] if len(a) > 2 else 1)
+        out = self.fresh(n, val)
+        dt = val.dtype
+        self.elementwise(out, lambda idx: f"({_literal(start, dt)} + ({_CTYPES[dt]}){idx[0]} * {_literal(step, dt)})")
+
+    def matmul(self, n, val):
+        t = n.target
+        out = self.fresh(n, val)
+        ct = out.ctype
+        if t is _aten.addmm.default:
+            c, a, b = (self.ref(x) for x in n.args[:3])
+            beta, alpha = n.kwargs.get("beta", 1), n.kwargs.get("alpha", 1)
+        else:
+            a, b = self.ref(n.args[0]), self.ref(n.args[1])
+            c = None
+        lines, idx = _loops(out.shape, [])
+        depth = _nloops(lines)
+        if t is _aten.mv.default:
+            K = a.shape[1]
+            ai, bi = [idx[0], "q"], ["q"]
+        elif t is _aten.bmm.default:
+            K = a.shape[2]
+            ai, bi = [idx[0], idx[1], "q"], [idx[0], "q", idx[2]]
+        else:
+            K = a.shape[1]
+            ai, bi = [idx[0], "q"], ["q", idx[1]]
+        A = _Ref(a.base, a.dtype, a.shape, a.stride, a.off)
+        Bm = _Ref(b.base, b.dtype, b.shape, b.stride, b.off)
+        lines.append("  " * depth + f"{ct} acc = 0;")
+        lines.append("  " * depth + f"for (int64_t q = 0; q < {K}; ++q) acc = acc + ({ct}){A.at(ai)} * ({ct}){Bm.at(bi)};")
+        if c is not None:
+            expr = "acc"
+            if alpha != 1:
+                expr = f"{_literal(alpha, val.dtype)} * acc"
+            cv = _val(c, idx, out.shape, ct, val.dtype)
+            if beta != 1:
+                cv = f"{_literal(beta, val.dtype)} * {cv}"
+            lines.append("  " * depth + f"{out.at(idx)} = {cv} + {expr};")
+        else:
+            lines.append("  " * depth + f"{out.at(idx)} = acc;")
+        _close(lines, depth)
+        self.emit(lines)
+
+    def reshape_copy(self, n, val):
+        x = self.ref(n.args[0])
+        out = self.fresh(n, val)
+        lines, idx = _loops(out.shape, [])
+        depth = _nloops(lines)
+        # row-major linear position in the output, unravelled over the input's shape
+        lin = " + ".join([f"{i}*{int(math.prod(out.shape[d + 1:]))}" for d, i in enumerate(idx)]) or "0"
+        lines.append("  " * depth + f"int64_t lin = {lin};")
+        xi = []
+        for d in range(len(x.shape)):
+            inner = int(math.prod(x.shape[d + 1:]))
+            xi.append(f"((lin / {inner}) % {x.shape[d]})")
+        X = _Ref(x.base, x.dtype, tuple(max(2, s) if s == 1 else s for s in x.shape), x.stride, x.off)
+        lines.append("  " * depth + f"{out.at(idx)} = {X.at(xi)};")
+        _close(lines, depth)
+        self.emit(lines)
+
+    # ---------------------------------------------------------------- driver
+    def run(self, n_lead: int) -> Tuple[str, Dict[torch.dtype, int], List[Tuple[str, torch.dtype, int]]]:
+        g = self.gm.graph
+        nodes = list(g.nodes)
+        for i, n in enumerate(nodes):
+            for a in n.all_input_nodes:
+                self.last_use[a] = i
+        out_node = next(n for n in nodes if n.op == "output")
+        outs = list(out_node.args[0])
+        phs = [n for n in nodes if n.op == "placeholder"]
+        for j, p in enumerate(phs):
+            v = self._meta(p)
+            if v.dtype not in _CTYPES:
+                raise UnsupportedOp(f"input {p.name} of dtype {v.dtype}")
+            ct = _CTYPES[v.dtype]
+            if j < 2:
+                self.refs[p] = _Ref(f"K{j}", v.dtype, tuple(v.shape), tuple(v.stride()), 0)
+            else:
+                # the pointer passed is the tensor's first element (data_ptr), not its storage's
+                self.refs[p] = _Ref(f"in{j - 2}", v.dtype, tuple(v.shape), tuple(v.stride()), 0)
+            self.storage_of[p] = p
+            del ct
+        # storage liveness: a storage lives until the last use of any node that views it
+        live_until: Dict[torch.fx.Node, int] = {}
+        for i, n in enumerate(nodes):
+            if n.op in ("placeholder", "output"):
+                continue
+            if not supported(n.target):
+                self.fail(n, "operation not translated to C")
+            self.node(n, i)
+            root = self.storage_of.get(n)
+            if root is not None:
+                live_until[root] = max(live_until.get(root, i), self.last_use.get(n, i))
+            for a in n.all_input_nodes:
+                r = self.storage_of.get(a)
+                if r is not None:
+                    live_until[r] = max(live_until.get(r, i), self.last_use.get(a, i))
+            # free storages whose every viewer has been read for the last time
+            for root, end in list(live_until.items()):
+                if end <= i and root in self.owned and root not in self._pinned(outs):
+                    dt, off, sz = self.owned.pop(root)
+                    self.ws.release(dt, off, sz)
+                    del live_until[root]
+        # the carried outputs: staged (fresh contiguous) so that no output aliases another or an input
+        stage = []
+        out_refs = []
+        for j, o in enumerate(outs[1:]):
+            r = self.ref(o)
+            size = int(math.prod(r.shape)) if r.shape else 1
+            off = self.ws.alloc(r.dtype, size)
+            st = _Ref(f"w_{_SHORT[r.dtype]}", r.dtype, r.shape, tuple(_contig(r.shape)), off)
+            stage.append((r, st))
+            out_refs.append((f"in{j}", r.dtype, size))
+        for r, st in stage:
+            lines, idx = _loops(r.shape, [])
+            depth = _nloops(lines)
+            lines.append("  " * depth + f"{st.at(idx)} = {r.at(idx)};")
+            _close(lines, depth)
+            self.emit(lines)
+        copies = []
+        for (name, dt, size), (_, st) in zip(out_refs, stage):
+            copies.append(f"  memcpy({name}, {st.base} + {st.off}, sizeof({_CTYPES[dt]}) * {size});")
+        # the k+1 output is the driver's own increment
+        k_out = outs[0]
+        if not (isinstance(k_out, torch.fx.Node)):
+            raise UnsupportedOp("the step's first output is not k + 1")
+        sizes = dict(self.ws.top)
+        return "\n".join(self.lines), sizes, copies
+
+    def _pinned(self, outs) -> set:
+        if not hasattr(self, "_pin"):
+            self._pin = {self.storage_of.get(o) for o in outs if isinstance(o, torch.fx.Node)}
+        return self._pin
+
+
+def _conv(x: str, src: torch.dtype, dst: torch.dtype) -> str:
+    """C expression ``x`` of dtype ``src`` converted as torch converts to ``dst`` (to bool: ``!= 0``)."""
+    if dst == torch.bool and src != torch.bool:
+        return f"({x} != 0)"
+    return x
+
+
+def _contig(shape) -> List[int]:
+    st, acc = [], 1
+    for s in reversed(shape):
+        st.append(acc)
+        acc *= max(1, s)
+    return list(reversed(st))
+
+
+def _to_meta(a: Tensor) -> Tensor:
+    m = torch.empty_strided(tuple(a.shape), tuple(a.stride()), dtype=a.dtype, device="meta")
+    if a.storage_offset():
+        base = torch.empty(int(a.storage_offset()) + max(1, _extent(a)), dtype=a.dtype, device="meta")
+        m = base.as_strided(tuple(a.shape), tuple(a.stride()), int(a.storage_offset()))
+    return m
+
+
+def propagate_meta(gm: torch.fx.GraphModule, args: Sequence[Tensor]) -> None:
+    """Set ``node.meta["val"]`` of every node of ``gm`` to its value on the ``meta`` device (shape,
+    strides, storage offset, aliasing) for inputs like ``args`` — what the translation reads.  Meta
+    kernels cost tens of microseconds an op, a tenth of fake-tensor propagation's."""
+    env: Dict[torch.fx.Node, object] = {}
+    phs = [n for n in gm.graph.nodes if n.op == "placeholder"]
+    for n, a in zip(phs, args):
+        env[n] = _to_meta(a)
+        n.meta["val"] = env[n]
+
+    def load(a):
+        return env[a]
+
+    for n in gm.graph.nodes:
+        if n.op != "call_function":
+            continue
+        a = torch.fx.node.map_arg(n.args, load)
+        kw = dict(torch.fx.node.map_arg(n.kwargs, load))
+        if "device" in kw:
+            kw["device"] = torch.device("meta")
+        elif n.target in _FILLS and n.target not in (_aten.ones_like.default, _aten.zeros_like.default,
+                                                     _aten.full_like.default, _aten.empty_like.default):
+            kw["device"] = torch.device("meta")
+        v = n.target(*a, **kw)
+        env[n] = v
+        n.meta["val"] = v
+
+
+def generate(gm: torch.fx.GraphModule, args: Sequence[Tensor], n_carry: int) -> Tuple[str, Dict[torch.dtype, int]]:
+    """C source of the chunk driver ``na_run(k0, k1, inputs, workspaces, err)`` for traced step ``gm``.
+
+    ``gm(k, k0, *carry, *consts) -> (k + 1, *carry)`` is the step of :class:`CompiledChunk`; ``args``
+    are example values of its inputs (``k``, ``k0``, then the carry and constant pools), used for the
+    shapes and strides of every node (fake-tensor propagation).  Returns the source and the workspace
+    elements it needs per dtype.
+    """
+    with torch.no_grad():
+        propagate_meta(gm, args)
+    g = _Gen(gm)
+    body, sizes, copies = g.run(2)
+    phs = [n for n in gm.graph.nodes if n.op == "placeholder"]
+    decl = []
+    for j, p in enumerate(phs[2:]):
+        v = p.meta["val"]
+        decl.append(f"  {_CTYPES[v.dtype]}* in{j} = ({_CTYPES[v.dtype]}*)inputs[{j}];")
+    ws = []
+    for i, (dt, n) in enumerate(sorted(sizes.items(), key=lambda kv: _SHORT[kv[0]])):
+        ws.append(f"  {_CTYPES[dt]}* w_{_SHORT[dt]} = ({_CTYPES[dt]}*)work[{i}];")
+    k_dt = _CTYPES[phs[0].meta["val"].dtype]
+    src = [_PRELUDE,
+           f"/* neuroadapt C kernel v{CKERNEL_VERSION}: {len(list(gm.graph.nodes))} graph nodes, "
+           f"{n_carry} carried pools */",
+           "int64_t na_run(int64_t k_start, int64_t k_stop, void** inputs, void** work, int64_t* err) {",
+           *decl, *ws,
+           f"  {k_dt} K0[1]; {k_dt} K1[1];",
+           "  K1[0] = k_start;",
+           "  for (int64_t k = k_start; k < k_stop; ++k) {",
+           "  K0[0] = k;",
+           body,
+           *copies,
+           "  if (*err) return k;",
+           "  }",
+           "  return k_stop;",
+           "}"]
+    return "\n".join(src), {dt: n for dt, n in sizes.items()}
+
+
+# ============================================================================ build and run
+def build(source: str, path: str, cc: Optional[str] = None) -> str:
+    """Compile ``source`` into the shared library ``path`` (written under a temporary name and moved
+    into place); returns ``path``.  Raises ``RuntimeError`` with the compiler's first error line."""
+    cc = cc or compiler()
+    if cc is None:
+        raise RuntimeError("no C compiler found (set CC, or install cc, gcc or clang)")
+    d = os.path.dirname(path) or "."
+    os.makedirs(d, exist_ok=True)
+    with tempfile.TemporaryDirectory(dir=d) as tmp:
+        c_file = os.path.join(tmp, "kernel.c")
+        with open(c_file, "w", encoding="ascii") as fh:
+            fh.write(source)
+        so = os.path.join(tmp, "kernel.so")
+        proc = subprocess.run(cc.split() + list(CFLAGS) + ["-o", so, c_file, "-lm"], capture_output=True, text=True)
+        if proc.returncode != 0:
+            first = next((ln for ln in proc.stderr.splitlines() if "error" in ln), proc.stderr.strip()[:300])
+            raise RuntimeError(f"C kernel build failed: {first}")
+        os.replace(so, path)
+    return path
+
+
+def source_key(source: str, cc: Optional[str] = None) -> str:
+    h = hashlib.sha256()
+    for part in (CKERNEL_VERSION, source, " ".join(CFLAGS), cc or compiler() or ""):
+        h.update(part.encode())
+        h.update(b"\0")
+    return h.hexdigest()[:32]
+
+
+class CKernel:
+    """A built C kernel: ``kernel(k0, k1, carry_pools, const_pools) -> carry_pools`` (new tensors).
+
+    Parameters
+    ----------
+    path : str
+        The shared library (:func:`build`).
+    work : dict of dtype to int
+        Workspace elements per dtype (:func:`generate`).
+    """
+
+    def __init__(self, path: str, work: Dict[torch.dtype, int]):
+        self.lib = ctypes.CDLL(path)
+        self.fn = self.lib.na_run
+        self.fn.restype = ctypes.c_int64
+        self.fn.argtypes = [ctypes.c_int64, ctypes.c_int64, ctypes.POINTER(ctypes.c_void_p),
+                            ctypes.POINTER(ctypes.c_void_p), ctypes.POINTER(ctypes.c_int64)]
+        order = sorted(work.items(), key=lambda kv: _SHORT[kv[0]])
+        self.work = [torch.zeros(max(1, n), dtype=dt) for dt, n in order]
+        self._wptr = (ctypes.c_void_p * max(1, len(self.work)))(*[w.data_ptr() for w in self.work])
+        self._err = ctypes.c_int64(0)
+
+    def __call__(self, k0: int, k1: int, carry: Sequence[Tensor], consts: Sequence[Tensor]) -> List[Tensor]:
+        out = [c.contiguous().clone() for c in carry]
+        ins = out + [c.contiguous() for c in consts]
+        ptrs = (ctypes.c_void_p * max(1, len(ins)))(*[t.data_ptr() for t in ins])
+        self._err.value = 0
+        reached = self.fn(int(k0), int(k1), ptrs, self._wptr, ctypes.byref(self._err))
+        if self._err.value:
+            raise IndexError(f"C kernel: an index out of range at step {reached}")
+        return out
+
+
+# ============================================================================ the chunk
+#: Kernels loaded in this process: graph key -> (library path, workspace sizes).
+_BUILT: Dict[str, Tuple[str, Dict[torch.dtype, int]]] = {}
+
+
+def _entry_path(key: str) -> str:
+    from .compiled import cache_dir
+
+    return os.path.join(cache_dir(), f"ckernel-{key}.json")
+
+
+def _read_entry(key: str) -> Optional[Tuple[str, Dict[torch.dtype, int]]]:
+    """``(library, workspace)`` of the kernel built for traced graph ``key`` in the disk cache, or ``None``."""
+    import json
+
+    try:
+        with open(_entry_path(key), encoding="utf-8") as fh:
+            e = json.load(fh)
+        so = os.path.join(os.path.dirname(_entry_path(key)), e["library"])
+        work = {getattr(torch, name): int(n) for name, n in e["work"].items()}
+    except (OSError, ValueError, KeyError, AttributeError, TypeError):
+        return None
+    return (so, work) if os.path.exists(so) else None
+
+
+def has_kernel(key: Optional[str]) -> bool:
+    """Whether a C kernel is built for the traced graph of key ``key``."""
+    return key is not None and (key in _BUILT or _read_entry(key) is not None)
+
+
+class CKernelChunk:
+    """The C kernel of a traced :class:`~neuroadapt.sim.engine.CompiledChunk`, called like it:
+    ``chunk(k0, k1, carry) -> carry`` (steps ``k0 .. k1 - 1``; the carry's entries are views of the
+    output pools, a :class:`~neuroadapt.sim.engine.PoolCarry`).
+
+    Parameters
+    ----------
+    chunk : CompiledChunk
+        Traced (or keyed from the fingerprint index when its kernel is built).
+    carry : dict of str to Tensor
+        Example carry (shapes of the pools).
+
+    Attributes
+    ----------
+    cached : {"memory", "disk", None}
+        Where the library came from (``None``: generated and built in this run).
+    build_s : float
+        Seconds of generation and build (or of the lookup).
+    """
+
+    def __init__(self, chunk, carry: Dict[str, Tensor]):
+        if carry["y"].device.type != "cpu":
+            raise UnsupportedOp(f"the C kernel runs on the CPU, not on {carry['y'].device}")
+        tic = _time.perf_counter()
+        self.chunk = chunk
+        self.packer = chunk.packer
+        self.consts = [c.contiguous() for c in chunk.consts]
+        key = chunk.key
+        found, self.cached = (_BUILT[key], "memory") if key in _BUILT else (None, None)
+        if found is None and key is not None:
+            found = _read_entry(key)
+            self.cached = "disk" if found is not None else None
+        if found is None:
+            if chunk.gm is None:
+                chunk.trace()
+                key = chunk.key
+            found = self._build(key, carry)
+        _BUILT[key] = found
+        self.path, self.work = found
+        self.kernel = CKernel(self.path, self.work)
+        self.build_s = _time.perf_counter() - tic
+        self.n_calls = 0
+
+    def _build(self, key: str, carry) -> Tuple[str, Dict[torch.dtype, int]]:
+        import json
+
+        from .compiled import cache_dir
+
+        k = torch.zeros((), dtype=torch.long)
+        args = (k, k.clone(), *self.packer.pack(carry), *self.consts)
+        src, work = generate(self.chunk.gm, args, len(self.packer.dtypes))
+        skey = source_key(src)
+        so = os.path.join(cache_dir(), f"ckernel-{skey}.so")
+        if not os.path.exists(so):
+            build(src, so)
+        entry = {"library": os.path.basename(so), "work": {str(dt).split(".")[1]: n for dt, n in work.items()}}
+        try:
+            tmp = f"{_entry_path(key)}.{os.getpid()}.tmp"
+            with open(tmp, "w", encoding="utf-8") as fh:
+                json.dump(entry, fh)
+            os.replace(tmp, _entry_path(key))
+        except OSError:  # a read-only cache: built again next time, nothing else changes
+            pass
+        return so, work
+
+    def __call__(self, k0: int, k1: int, carry: Dict[str, Tensor]) -> Dict[str, Tensor]:
+        from .carry import PoolCarry
+
+        pools = carry.pools_for(self) if isinstance(carry, PoolCarry) else None
+        if pools is None:
+            pools = self.packer.pack(carry)
+        with torch.no_grad():
+            out = self.kernel(k0, k1, pools, self.consts)
+        self.n_calls += 1
+        return PoolCarry(self.packer.views(out), out, self)
+
+    def close(self) -> None:
+        """Nothing to release (the runner protocol)."""

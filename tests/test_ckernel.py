@@ -1,0 +1,197 @@
+"""The C kernel (:mod:`neuroadapt.sim.engine.ckernel`): each translated operation against torch, and
+the engine against the eager one on the delayed, sampled, diverging case of ``test_engine.py``.
+
+A kernel is built by the system C compiler in about a second, so these tests run in the default suite.
+"""
+import math
+
+import numpy as np
+import pytest
+import torch
+from torch.fx.experimental.proxy_tensor import make_fx
+
+import neuroadapt as na
+from neuroadapt.sim import ClosedLoop, runners
+from neuroadapt.sim.engine import DECOMPOSITIONS, ckernel, lift_and_fold, pool_constants
+
+from test_engine import GAMMAS, RUN, X0, assert_same_run, small_loop
+
+needs_cc = pytest.mark.skipif(ckernel.compiler() is None, reason="no C compiler")
+
+N = 256  # the carried pool of the op tests
+
+
+def _pack(parts, n=N):
+    """The results of an op test flattened (as float64) into a pool of ``n`` entries."""
+    flat = torch.cat([p.reshape(-1).to(torch.float64) for p in parts])
+    assert flat.numel() <= n, flat.numel()
+    return torch.cat([flat, torch.zeros(n - flat.numel(), dtype=torch.float64)])
+
+
+def run_c(fn, x, tmp_path, consts=()):
+    """One step of ``(k, k0, pool, *consts) -> (k + 1, fn(pool, *consts))`` traced as the engine traces
+    its step and run by the C kernel; returns the new pool."""
+    def step(k, k0, pool, *c):
+        return k + 1, _pack(fn(pool, *c))
+
+    k = torch.zeros((), dtype=torch.long)
+    with torch.no_grad():
+        gm = make_fx(step, tracing_mode="fake", decomposition_table=DECOMPOSITIONS)(k, k.clone(), x, *consts)
+        gm, lifted = lift_and_fold(gm)  # the tensor constants become inputs, as in the engine
+        gm, pools = pool_constants(gm, 3 + len(consts), lifted)
+    src, work = ckernel.generate(gm, (k, k.clone(), x, *consts, *pools), 1)
+    so = ckernel.build(src, str(tmp_path / f"k{abs(hash(src))}.so"))
+    return ckernel.CKernel(so, work)(0, 1, [x], list(consts) + list(pools))[0]
+
+
+def check(fn, x, tmp_path, consts=(), tol=0.0):
+    want = _pack(fn(x, *consts))
+    got = run_c(fn, x, tmp_path, consts)
+    both_nan = torch.isnan(want) & torch.isnan(got)
+    np.testing.assert_allclose(got[~both_nan].numpy(), want[~both_nan].numpy(), rtol=tol, atol=tol)
+    assert torch.equal(torch.isnan(want), torch.isnan(got))
+
+
+X = torch.tensor([0.3, -1.7, 2.5, -0.0, 4.0, -3.25, 0.75, 1.5, -2.0, 5.5, -0.6, 0.1], dtype=torch.float64)
+PAD = torch.cat([X, torch.zeros(N - X.numel(), dtype=torch.float64)])
+
+
+@needs_cc
+@pytest.mark.parametrize("name,fn", [
+    ("views and broadcasting", lambda p: [p[:12].reshape(3, 4).t() * p[:4].reshape(1, 4).t(),
+                                          p[:12].reshape(3, 4)[1:, ::2] + p[:2].unsqueeze(1),
+                                          p[:6].reshape(2, 3).expand(2, 2, 3).permute(2, 0, 1) - 1.5]),
+    ("unary", lambda p: [p[:12].abs(), torch.sin(p[:12]), torch.cos(p[:12]), torch.exp(p[:6]), torch.tanh(p[:12]),
+                         torch.sqrt(p[:12].abs()), -p[:12], torch.sigmoid(p[:12]), torch.round(p[:12] * 2),
+                         torch.log(p[:12].abs() + 1), torch.reciprocal(p[:5] + 10), torch.sign(p[:12])]),
+    ("rsub, flip, expm1", lambda p: [1.5 - p[:12], torch.rsub(p[:12], 2.0, alpha=3.0), torch.flip(p[:12].reshape(3, 4), [0]),
+                                     torch.flip(p[:12].reshape(3, 4), [-1, 0]), torch.expm1(p[:12] * 1e-3),
+                                     torch.log1p(p[:12].abs() * 1e-3)]),
+    ("pow special cases", lambda p: [p[:12] ** 2, p[:12] ** 3, p[:12].abs() ** 0.5, (p[:12] + 6) ** -1,
+                                     (p[:12] + 6) ** -2, p[:12].abs() ** 1.7]),
+    ("integer semantics", lambda p: [torch.floor_divide(p[:12], 0.7), torch.remainder(p[:12], -1.3),
+                                     torch.remainder((p[:12] * 4).to(torch.int64), 3),
+                                     torch.floor_divide((p[:12] * 4).to(torch.int64), -3)]),
+    ("comparisons and logic", lambda p: [p[:12] > 0.5, p[:12] == 1.5, (p[:12] <= 0) & (p[:12] > -2),
+                                         ~(p[:12] > 0) | (p[:12] < -3), torch.where(p[:12] > 0, p[:12], -p[:12] * 2),
+                                         torch.isfinite(p[:12] / p[3:15])]),
+    ("clamp and extrema", lambda p: [p[:12].clamp_min(0.2), p[:12].clamp(-1, 1), p[:12].clamp_max(0.5),
+                                     torch.maximum(p[:12], p[12:24] + 0.2), torch.minimum(p[:12], p[1:13])]),
+    ("reductions", lambda p: [p[:12].reshape(3, 4).sum(1), p[:12].reshape(3, 4).sum(0, keepdim=True),
+                              p[:12].sum(), p[:12].reshape(2, 6).amax(1), p[:12].reshape(4, 3).amin(0),
+                              (p[:12] > 1).reshape(3, 4).any(1), (p[:12] > -4).reshape(3, 4).all(1),
+                              torch.linalg.vector_norm(p[:12].reshape(3, 4), dim=1),
+                              torch.argmax(p[:12].reshape(3, 4), dim=1), p[:12].reshape(3, 4).mean(1)]),
+    ("cat, stack, products", lambda p: [torch.cat([p[:3], p[5:7] * 2, p[9:10]]), torch.stack([p[:3], p[3:6]], 1),
+                                        p[:12].reshape(3, 4) @ p[:4].reshape(4, 1),
+                                        p[:6].reshape(2, 3) @ p[:12].reshape(3, 4),
+                                        p[:40].reshape(2, 20) @ p[:40].reshape(20, 2),
+                                        torch.bmm(p[:12].reshape(2, 2, 3), p[:12].reshape(2, 3, 2))]),
+    ("indexing", lambda p: [p[:12].reshape(3, 4)[torch.tensor([2, 0, -1])],
+                            p[:12].reshape(3, 4)[torch.tensor([1, 2]), torch.tensor([3, 0])],
+                            torch.gather(p[:12].reshape(3, 4), 1, torch.tensor([[0, 3], [1, 1], [2, 0]])),
+                            torch.index_select(p[:12].reshape(3, 4), 1, torch.tensor([3, 1])),
+                            torch.arange(5, dtype=torch.float64) * p[0], torch.ones_like(p[:3]) * 7,
+                            torch.full((2,), -2.5, dtype=torch.float64)]),
+])
+def test_each_operation_equals_torch(name, fn, tmp_path):
+    """Each translated operation gives torch's values: bit for bit where the arithmetic is the same, to
+    a few ulps for libm's transcendental functions and sums in another order."""
+    tol = 1e-14 if name in ("unary", "pow special cases", "reductions", "cat, stack, products",
+                            "rsub, flip, expm1") else 0.0
+    check(fn, PAD, tmp_path, tol=tol)
+
+
+@needs_cc
+def test_nan_propagation_follows_torch(tmp_path):
+    """NaN through maximum, amax, clamp and argmax as torch has it (propagated, first NaN wins)."""
+    x = PAD.clone()
+    x[2] = float("nan")
+    check(lambda p: [torch.maximum(p[:6], p[6:12]), p[:12].reshape(3, 4).amax(1), p[:6].clamp(-1, 1),
+                     torch.argmax(p[:12].reshape(3, 4), dim=1)], x, tmp_path)
+
+
+@needs_cc
+def test_an_untranslated_operation_is_named():
+    def step(k, k0, pool):
+        w, v = torch.linalg.eigh(pool[:4].reshape(2, 2))
+        return k + 1, _pack([w])
+
+    k = torch.zeros((), dtype=torch.long)
+    gm = make_fx(step, tracing_mode="fake", decomposition_table=DECOMPOSITIONS)(k, k.clone(), PAD)
+    with pytest.raises(ckernel.UnsupportedOp, match="eigh"):
+        ckernel.generate(gm, (k, k.clone(), PAD), 1)
+
+
+@needs_cc
+def test_c_kernel_matches_eager_with_delay_zoh_and_divergence(monkeypatch, tmp_path):
+    """The C kernel on the engine tests' case (per-member delays through the ring buffer, a ZOH of 2 dt,
+    one member frozen at the divergence bound, record slots across calls) equals the eager engine."""
+    monkeypatch.setenv("NEUROADAPT_CACHE_DIR", str(tmp_path))
+    eager = small_loop().simulate(**RUN, compile=False)
+    ck = small_loop().simulate(**RUN, compile="c")
+    assert ck.info["engine"] == "ckernel", ck.info
+    assert ck.diverged.tolist() == [False, False, True]
+    assert_same_run(ck, eager, tol=1e-12)
+
+
+def gain_loop(gammas):
+    net = na.GaussianRBF.grid([-2, -2], [2, 2], 3, width=0.8)
+    law = na.AdaptiveLaw(list(gammas), [na.Gradient(), na.SigmaModification(0.01)])
+    return ClosedLoop(na.WingRock(x0=torch.tensor(X0, dtype=torch.float64)), na.MRAC(net, law),
+                      reference=na.SumOfSines([1.0, 0.5], [0.5, 1.3]),
+                      ref_model=na.ReferenceModel.second_order(1.0, 0.707))
+
+
+@needs_cc
+def test_auto_runs_the_c_kernel_after_the_probe_and_reuses_it(monkeypatch, tmp_path):
+    """``compile="auto"`` on a small batch: the probe's eager steps, then the C kernel, equal to the eager
+    engine; a changed gain reuses the built kernel (gains are inputs, the graph is the same); the same
+    loop again starts on it from the first step (the fingerprint index)."""
+    monkeypatch.setenv("NEUROADAPT_CACHE_DIR", str(tmp_path / "cache"))
+    monkeypatch.setenv("NEUROADAPT_CKERNEL_MIN_S", "0")
+    monkeypatch.setattr(ckernel, "_BUILT", {})
+    run = dict(T=0.5, dt=1e-3, batch=3, record_every=5)
+    eager = gain_loop(GAMMAS).simulate(**run, compile=False)
+    auto = gain_loop(GAMMAS).simulate(**run, compile="auto")
+    a = auto.info["auto"]
+    assert auto.info["engine"] == "ckernel" and a["decision"] == "C kernel", a
+    assert a["ckernel_at_step"] == runners.AUTO_PROBE_STEPS and a["ckernel_cache"] is None, a
+    assert_same_run(auto, eager, tol=1e-12)
+    other = gain_loop([7.0, 3.0, 40.0]).simulate(**run, compile="auto")
+    assert other.info["engine"] == "ckernel" and other.info["auto"]["ckernel_cache"] == "memory", other.info
+    assert_same_run(other, gain_loop([7.0, 3.0, 40.0]).simulate(**run, compile=False), tol=1e-12)
+    again = gain_loop(GAMMAS).simulate(**run, compile="auto")
+    assert again.info["auto"]["ckernel_at_step"] == 0 and "fingerprint index" in again.info["auto"]["decision"]
+    assert_same_run(again, eager, tol=1e-12)
+    # a new process finds the library on disk
+    monkeypatch.setattr(ckernel, "_BUILT", {})
+    disk = gain_loop(GAMMAS).simulate(**run, compile="c")
+    assert disk.info["compile_cache"] == "disk", disk.info
+
+
+def test_auto_stays_eager_when_the_c_kernel_would_not_pay(monkeypatch):
+    monkeypatch.setenv("NEUROADAPT_CKERNEL_MIN_S", "1e9")
+    res = gain_loop(GAMMAS).simulate(T=0.3, dt=1e-3, batch=3, compile="auto")
+    assert res.info["engine"] == "eager" and res.info["auto"]["decision"].startswith("eager: short run")
+
+
+def test_c_kernel_without_a_compiler_falls_back_to_eager_with_one_warning(monkeypatch):
+    monkeypatch.setattr(ckernel, "compiler", lambda: None)
+    with pytest.warns(RuntimeWarning, match="C kernel unavailable .*no C compiler"):
+        res = gain_loop(GAMMAS).simulate(T=0.05, dt=1e-3, batch=3, compile="c")
+    assert res.info["engine"] == "eager" and "no C compiler" in res.info["fallback"]
+
+
+def test_compile_option_accepts_c_and_names_the_choices():
+    from neuroadapt.errors import ConfigError
+    from neuroadapt.sim.spec import EngineOptions
+
+    assert EngineOptions(compile="c").compile == "c"
+    with pytest.raises(ConfigError, match="'auto', true, false or 'c'"):
+        EngineOptions(compile="fast")
+
+
+def test_literals_are_exact():
+    for v in (0.1, -1e-300, 1.0 / 3.0, 2.0 ** 60, math.pi):
+        assert float.fromhex(ckernel._literal(v, torch.float64).strip("()")) == v
