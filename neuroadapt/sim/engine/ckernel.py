@@ -14,8 +14,9 @@ shapes) translated node by node into loops over the node's own shape and strides
 
 The chunk's ``while`` loop is a C ``for`` over the steps (:func:`generate`), the buffers of one step
 live in a workspace planned once (a buffer is reused after its last reader), and the source is
-compiled with ``cc -O2 -ffp-contract=off`` (no fast-math, no contraction: every operation rounds as
-the eager engine's does; libm's ``exp``/``sin`` may differ from torch's in the last bit).  An op outside
+compiled with ``cc -Og`` (up to 8 members) or ``-O1``, ``-ffp-contract=off`` (no fast-math, no
+contraction: every operation rounds as the eager engine's does; libm's ``exp``/``sin`` may differ from
+torch's in the last bit).  An op outside
 :data:`SUPPORTED` raises :class:`UnsupportedOp` naming it, and the caller keeps its other engines.
 
 Built libraries are cached beside the AOTInductor packages (``ckernel-<hash>.so`` in
@@ -43,7 +44,14 @@ _aten = torch.ops.aten
 #: Bump when the generated code's convention changes (part of the library's hash).
 CKERNEL_VERSION = "1"
 #: Flags of the build: optimised, strict IEEE arithmetic (no contraction into FMAs, no fast-math).
-CFLAGS = ("-O2", "-std=c99", "-fPIC", "-shared", "-ffp-contract=off", "-fno-fast-math", "-fno-math-errno")
+#: Node blocks per generated function (see :func:`generate`).
+PART_BLOCKS = 32
+CFLAGS = ("-std=c99", "-fPIC", "-shared", "-ffp-contract=off", "-fno-fast-math", "-fno-math-errno")
+#: Optimisation of a kernel of up to :data:`SMALL_MEMBERS` members, and of a larger one.  Measured on the
+#: wing-rock case (2-core machine, gcc 12): one member, -Og builds in 0.33 s and runs 10.0 us per step,
+#: -O1 0.88 s / 8.0 us, -O2 1.16 s / 9.4 us; 64 members, -Og 0.59 s / 785 us, -O1 2.06 s / 452 us,
+#: -O2 2.05 s / 460 us.  A small kernel's build is most of its run; a large one's steps are.
+OPT_SMALL, OPT_LARGE, SMALL_MEMBERS = "-Og", "-O1", 8
 
 _CTYPES = {torch.float64: "double", torch.float32: "float", torch.int64: "int64_t", torch.int32: "int32_t",
            torch.int16: "int16_t", torch.int8: "int8_t", torch.uint8: "uint8_t", torch.bool: "uint8_t"}
@@ -389,7 +397,7 @@ class _Gen:
     def __init__(self, gm: torch.fx.GraphModule):
         self.gm = gm
         self.refs: Dict[torch.fx.Node, object] = {}
-        self.lines: List[str] = []
+        self.lines: List[List[str]] = []  # one block of C per node
         self.ws = _Workspace()
         self.storage_of: Dict[torch.fx.Node, torch.fx.Node] = {}  # node -> node owning its storage
         self.owned: Dict[torch.fx.Node, Tuple[torch.dtype, int, int]] = {}  # owner -> (dtype, off, n)
@@ -420,9 +428,7 @@ class _Gen:
         return r
 
     def emit(self, lines: List[str]) -> None:
-        self.lines.append("  {")
-        self.lines.extend("    " + ln for ln in lines)
-        self.lines.append("  }")
+        self.lines.append(["  {", *("    " + ln for ln in lines), "  }"])
 
     def elementwise(self, out: _Ref, expr_at) -> None:
         """One loop nest over ``out``: ``out[i] = expr_at(idx)``."""
@@ -942,7 +948,7 @@ class _Gen:
         if not (isinstance(k_out, torch.fx.Node)):
             raise UnsupportedOp("the step's first output is not k + 1")
         sizes = dict(self.ws.top)
-        return "\n".join(self.lines), sizes, copies
+        return self.lines, sizes, copies
 
     def _pinned(self, outs) -> set:
         if not hasattr(self, "_pin"):
@@ -1022,16 +1028,25 @@ def generate(gm: torch.fx.GraphModule, args: Sequence[Tensor], n_carry: int) -> 
     for i, (dt, n) in enumerate(sorted(sizes.items(), key=lambda kv: _SHORT[kv[0]])):
         ws.append(f"  {_CTYPES[dt]}* w_{_SHORT[dt]} = ({_CTYPES[dt]}*)work[{i}];")
     k_dt = _CTYPES[phs[0].meta["val"].dtype]
+    # the step in parts of PART_BLOCKS node blocks, each a function of its own: the compiler's time grows
+    # faster than the size of one function (a 2-member step in one function: 3.7 s to build; in parts: 1 s)
+    parts, calls = [], []
+    for i in range(0, len(body), PART_BLOCKS):
+        name = f"na_part_{i // PART_BLOCKS}"
+        parts += [f"static void {name}(void** inputs, void** work, {k_dt}* K0, {k_dt}* K1, int64_t* err) {{",
+                  *decl, *ws, *(ln for blk in body[i:i + PART_BLOCKS] for ln in blk), "}", ""]
+        calls.append(f"    {name}(inputs, work, K0, K1, err);")
     src = [_PRELUDE,
            f"/* neuroadapt C kernel v{CKERNEL_VERSION}: {len(list(gm.graph.nodes))} graph nodes, "
            f"{n_carry} carried pools */",
+           *parts,
            "int64_t na_run(int64_t k_start, int64_t k_stop, void** inputs, void** work, int64_t* err) {",
            *decl, *ws,
            f"  {k_dt} K0[1]; {k_dt} K1[1];",
            "  K1[0] = k_start;",
            "  for (int64_t k = k_start; k < k_stop; ++k) {",
            "  K0[0] = k;",
-           body,
+           *calls,
            *copies,
            "  if (*err) return k;",
            "  }",
@@ -1041,9 +1056,10 @@ def generate(gm: torch.fx.GraphModule, args: Sequence[Tensor], n_carry: int) -> 
 
 
 # ============================================================================ build and run
-def build(source: str, path: str, cc: Optional[str] = None) -> str:
+def build(source: str, path: str, cc: Optional[str] = None, opt: str = OPT_LARGE) -> str:
     """Compile ``source`` into the shared library ``path`` (written under a temporary name and moved
-    into place); returns ``path``.  Raises ``RuntimeError`` with the compiler's first error line."""
+    into place, so a library in use is never overwritten); returns ``path``.  Raises ``RuntimeError``
+    with the compiler's first error line."""
     cc = cc or compiler()
     if cc is None:
         raise RuntimeError("no C compiler found (set CC, or install cc, gcc or clang)")
@@ -1054,7 +1070,7 @@ def build(source: str, path: str, cc: Optional[str] = None) -> str:
         with open(c_file, "w", encoding="ascii") as fh:
             fh.write(source)
         so = os.path.join(tmp, "kernel.so")
-        proc = subprocess.run(cc.split() + list(CFLAGS) + ["-o", so, c_file, "-lm"], capture_output=True, text=True)
+        proc = subprocess.run(cc.split() + [opt, *CFLAGS, "-o", so, c_file, "-lm"], capture_output=True, text=True)
         if proc.returncode != 0:
             first = next((ln for ln in proc.stderr.splitlines() if "error" in ln), proc.stderr.strip()[:300])
             raise RuntimeError(f"C kernel build failed: {first}")
@@ -1062,9 +1078,10 @@ def build(source: str, path: str, cc: Optional[str] = None) -> str:
     return path
 
 
-def source_key(source: str, cc: Optional[str] = None) -> str:
+def source_key(source: str, cc: Optional[str] = None, opt: str = OPT_LARGE) -> str:
+    """The cache key of a library: the source, the flags and the compiler."""
     h = hashlib.sha256()
-    for part in (CKERNEL_VERSION, source, " ".join(CFLAGS), cc or compiler() or ""):
+    for part in (CKERNEL_VERSION, source, opt, " ".join(CFLAGS), cc or compiler() or ""):
         h.update(part.encode())
         h.update(b"\0")
     return h.hexdigest()[:32]
@@ -1184,10 +1201,11 @@ class CKernelChunk:
         k = torch.zeros((), dtype=torch.long)
         args = (k, k.clone(), *self.packer.pack(carry), *self.consts)
         src, work = generate(self.chunk.gm, args, len(self.packer.dtypes))
-        skey = source_key(src)
+        opt = OPT_SMALL if int(carry["y"].shape[0]) <= SMALL_MEMBERS else OPT_LARGE
+        skey = source_key(src, opt=opt)
         so = os.path.join(cache_dir(), f"ckernel-{skey}.so")
         if not os.path.exists(so):
-            build(src, so)
+            build(src, so, opt=opt)
         entry = {"library": os.path.basename(so), "work": {str(dt).split(".")[1]: n for dt, n in work.items()}}
         try:
             tmp = f"{_entry_path(key)}.{os.getpid()}.tmp"
