@@ -367,7 +367,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--compiles", action="store_true",
                    help="only the compile check: every config of configs/ for 50 steps with sim.compile true, each in "
                         "a fresh process on an empty cache: the engine that ran and any fallback reason; JSON section "
-                        "\"compiles\" (several minutes: one cold compile per config)")
+                        "\"compiles\" (several minutes: one cold compile per config; with --engine c the C kernel, "
+                        "sim.compile c, seconds per config)")
     p.add_argument("--no-time-to-result", action="store_true", help="skip the time-to-result section")
     p.add_argument("--ttr-compile", dest="engine_ttr", default="auto", choices=["auto", "true", "false"],
                    help="sim.compile of the time-to-result runs (default auto, what a user gets)")
@@ -574,16 +575,18 @@ def auto_bench(steps=AUTO_STEPS, log=print) -> dict:
     return {"rows": rows, "aim": "auto_vs_eager <= 1 at every length"}
 
 
-def compiles_bench(paths: Optional[List[str]] = None, steps: int = 50, log=print) -> dict:
-    """Does every shipped config run on the compiled engine?  Each config of ``configs/`` (or ``paths``)
-    runs ``steps`` steps with ``sim.compile: true`` in a fresh process on an empty compile cache (one
-    per config, so every row pays its own trace and compile); the row gives the engine that ran, the
-    compile time and, for a run that fell back to the eager engine, the reason its one warning gave."""
+def compiles_bench(paths: Optional[List[str]] = None, steps: int = 50, log=print, engine: str = "compiled") -> dict:
+    """Does every shipped config run on the compiled engine (``engine="compiled"``: ``sim.compile: true``)
+    or on the C kernel (``engine="c"``: ``sim.compile: c``)?  Each config of ``configs/`` (or ``paths``)
+    runs ``steps`` steps in a fresh process on an empty compile cache (one per config, so every row pays
+    its own trace and build); the row gives the engine that ran, the build time and, for a run that fell
+    back to the eager engine, the reason its one warning gave."""
     import glob
     import tempfile
 
     from .config import load as load_config
 
+    want, value = ("ckernel", "c") if engine == "c" else ("compiled", "true")
     if paths is None:
         root = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
         paths = sorted(glob.glob(os.path.join(root, "configs", "*.yaml")))
@@ -593,15 +596,15 @@ def compiles_bench(paths: Optional[List[str]] = None, steps: int = 50, log=print
         dt = float(load_config(path)["sim"]["dt"])
         with tempfile.TemporaryDirectory(prefix="neuroadapt-compiles-") as d:
             r = _run_process(os.path.abspath(path), _fresh_caches(d), d, name,
-                             ("--set", "sim.compile=true", "--set", f"sim.T={steps * dt!r}"))
+                             ("--set", f"sim.compile={value}", "--set", f"sim.T={steps * dt!r}"))
         row = {k: r.get(k) for k in ("wall_s", "engine", "compile_s", "fallback", "error") if k in r}
         row.setdefault("engine", None)
         rows[name] = row
         log(f"  {name:<28} {row['engine'] or 'failed':<9} {row['wall_s'] or float('nan'):6.1f} s"
-            f"{'  ' + str(row.get('fallback') or row.get('error')) if row['engine'] != 'compiled' else ''}")
-    n = sum(1 for r in rows.values() if r["engine"] == "compiled")
-    log(f"  compiled: {n} of {len(rows)} configs")
-    return {"configs": rows, "compiled": n, "total": len(rows), "steps": steps}
+            f"{'  ' + str(row.get('fallback') or row.get('error')) if row['engine'] != want else ''}")
+    n = sum(1 for r in rows.values() if r["engine"] == want)
+    log(f"  {want}: {n} of {len(rows)} configs")
+    return {"configs": rows, want: n, "total": len(rows), "steps": steps, "engine": want}
 
 
 def _section_main(name: str, section: Callable[[Callable[[str], None]], dict], as_json: bool) -> int:
@@ -625,7 +628,7 @@ def main(argv: Optional[List[str]] = None) -> int:
         "time_to_result": lambda say: time_to_result_bench(log=say, compile=args.engine_ttr),
         "auto": lambda say: auto_bench(tuple(int(x) for x in args.auto_steps.split(",")) if args.auto_steps
                                        else AUTO_STEPS, log=say),
-        "compiles": lambda say: compiles_bench(log=say),
+        "compiles": lambda say: compiles_bench(log=say, engine="c" if args.engine == "c" else "compiled"),
         "budgets": lambda say: budgets_bench(log=say),
     }
     for name, section in sections.items():

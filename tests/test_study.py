@@ -320,6 +320,11 @@ def test_study_compile_threshold_is_study_wide():
     env = study_compile_env(16)
     assert float(env["NEUROADAPT_COMPILE_MIN_S"]) == pytest.approx(auto_min_remaining_s() / 16)
     assert env["NEUROADAPT_COMPILE_DETACH"] == "1"
+    # the C kernel's library is shared, each task's trace is not: divided, but never below the trace
+    from neuroadapt.sim.runners import CKERNEL_TRACE_S, ckernel_min_remaining_s
+
+    assert float(env["NEUROADAPT_CKERNEL_MIN_S"]) == max(CKERNEL_TRACE_S, ckernel_min_remaining_s() / 16)
+    assert float(study_compile_env(2)["NEUROADAPT_CKERNEL_MIN_S"]) == ckernel_min_remaining_s() / 2
 
 
 @pytest.mark.slow

@@ -131,6 +131,9 @@ CKERNEL_MAX_MEMBERS = 8
 #: (environment ``NEUROADAPT_CKERNEL_MIN_S``): the trace, the code generation and the build cost 3–6 s
 #: on a 2-core machine (the first trace of a process imports the tracing parts of torch, about 2 s).
 CKERNEL_MIN_REMAINING_S = 10.0
+#: The part of that cost each run pays even when the kernel is built: the trace (a study's tasks of one
+#: shape share the library, not the trace; :func:`neuroadapt.study.study.study_compile_env`).
+CKERNEL_TRACE_S = 4.0
 
 
 def ckernel_min_remaining_s() -> float:

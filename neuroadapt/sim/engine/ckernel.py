@@ -124,8 +124,8 @@ def _literal(v, dtype: torch.dtype) -> str:
     return f"((int64_t){v}LL)" if dtype == torch.int64 else f"(({_CTYPES[dtype]}){v})"
 
 
-def _loops(shape: Sequence[int], body: List[str], var: str = "i") -> Tuple[List[str], List[str]]:
-    """``(lines, index names)`` of a loop nest over ``shape`` around ``body`` (dims of size 1 get index 0)."""
+def _loops(shape: Sequence[int], var: str = "i") -> Tuple[List[str], List[str]]:
+    """``(opening lines, index names)`` of a loop nest over ``shape`` (dims of size 1 get index 0)."""
     lines, names, depth = [], [], 0
     for d, n in enumerate(shape):
         if n == 1:
@@ -173,12 +173,6 @@ def _val(v, idx, shape, ct: str, dtype: torch.dtype) -> str:
 
 def _f(dtype: torch.dtype, name: str) -> str:
     return name + ("f" if dtype == torch.float32 else "")
-
-
-def _unary(fn):
-    def emit(x, ct, dt):
-        return fn(x, ct, dt)
-    return emit
 
 
 def _pow_scalar(x, e, dt):
@@ -432,7 +426,7 @@ class _Gen:
 
     def elementwise(self, out: _Ref, expr_at) -> None:
         """One loop nest over ``out``: ``out[i] = expr_at(idx)``."""
-        lines, idx = _loops(out.shape, [])
+        lines, idx = _loops(out.shape)
         depth = _nloops(lines)
         lines.append("  " * depth + f"{out.at(idx)} = ({out.ctype})({expr_at(idx)});")
         _close(lines, depth)
@@ -444,11 +438,9 @@ class _Gen:
         root = self.storage_of[base_node]
         self.storage_of[n] = root
         # storage offsets are absolute in the base storage: rebase on the root buffer's start
-        root_val = root.meta["val"] if root.op != "placeholder" else root.meta["val"]
         start = base.off - self._meta(base_node).storage_offset()
         self.refs[n] = _Ref(base.base, val.dtype, tuple(val.shape), tuple(val.stride()),
                             start + int(val.storage_offset()))
-        del root_val
 
     def _meta(self, n) -> Tensor:
         v = n.meta.get("val")
@@ -718,7 +710,7 @@ class _Gen:
                 continue
             if p.shape[dim] == 0:
                 continue
-            body, idx = _loops(p.shape, [])
+            body, idx = _loops(p.shape)
             depth = _nloops(body)
             oidx = list(idx)
             oidx[dim] = f"({idx[dim]} + {off})" if off else idx[dim]
@@ -737,7 +729,7 @@ class _Gen:
         dim = dim % nd
         lines: List[str] = []
         for j, p in enumerate(parts):
-            body, idx = _loops(p.shape, [])
+            body, idx = _loops(p.shape)
             depth = _nloops(body)
             oidx = list(idx[:dim]) + [str(j)] + list(idx[dim:])
             body.append("  " * depth + f"{out.at(oidx)} = ({out.ctype}){_conv(p.at(idx), p.dtype, out.dtype)};")
@@ -760,7 +752,7 @@ class _Gen:
         nb = len(out.shape) - (len(x.shape) - len(pos))  # broadcast index dims
         p0 = pos[0]
         bshape = out.shape[p0:p0 + nb]
-        lines, idx = _loops(out.shape, [])
+        lines, idx = _loops(out.shape)
         depth = _nloops(lines)
         bidx = idx[p0:p0 + nb]
         xi = []
@@ -785,7 +777,7 @@ class _Gen:
         dim = n.args[1] % max(1, len(x.shape))
         ix = self.ref(n.args[2])
         out = self.fresh(n, val)
-        lines, idx = _loops(out.shape, [])
+        lines, idx = _loops(out.shape)
         depth = _nloops(lines)
         lines.append("  " * depth + f"int64_t g = (int64_t){ix.at(idx)};")
         lines.append("  " * depth + f"if (g < 0) g += {x.shape[dim]};")
@@ -801,7 +793,7 @@ class _Gen:
         dim = n.args[1] % max(1, len(x.shape))
         ix = self.ref(n.args[2])
         out = self.fresh(n, val)
-        lines, idx = _loops(out.shape, [])
+        lines, idx = _loops(out.shape)
         depth = _nloops(lines)
         lines.append("  " * depth + f"int64_t g = (int64_t){ix.at([idx[dim]] if ix.shape else [])};")
         lines.append("  " * depth + f"if (g < 0) g += {x.shape[dim]};")
@@ -836,7 +828,7 @@ class _Gen:
         else:
             a, b = self.ref(n.args[0]), self.ref(n.args[1])
             c = None
-        lines, idx = _loops(out.shape, [])
+        lines, idx = _loops(out.shape)
         depth = _nloops(lines)
         if t is _aten.mv.default:
             K = a.shape[1]
@@ -867,7 +859,7 @@ class _Gen:
     def reshape_copy(self, n, val):
         x = self.ref(n.args[0])
         out = self.fresh(n, val)
-        lines, idx = _loops(out.shape, [])
+        lines, idx = _loops(out.shape)
         depth = _nloops(lines)
         # row-major linear position in the output, unravelled over the input's shape
         lin = " + ".join([f"{i}*{int(math.prod(out.shape[d + 1:]))}" for d, i in enumerate(idx)]) or "0"
@@ -895,14 +887,12 @@ class _Gen:
             v = self._meta(p)
             if v.dtype not in _CTYPES:
                 raise UnsupportedOp(f"input {p.name} of dtype {v.dtype}")
-            ct = _CTYPES[v.dtype]
             if j < 2:
                 self.refs[p] = _Ref(f"K{j}", v.dtype, tuple(v.shape), tuple(v.stride()), 0)
             else:
                 # the pointer passed is the tensor's first element (data_ptr), not its storage's
                 self.refs[p] = _Ref(f"in{j - 2}", v.dtype, tuple(v.shape), tuple(v.stride()), 0)
             self.storage_of[p] = p
-            del ct
         # storage liveness: a storage lives until the last use of any node that views it
         live_until: Dict[torch.fx.Node, int] = {}
         for i, n in enumerate(nodes):
@@ -935,7 +925,7 @@ class _Gen:
             stage.append((r, st))
             out_refs.append((f"in{j}", r.dtype, size))
         for r, st in stage:
-            lines, idx = _loops(r.shape, [])
+            lines, idx = _loops(r.shape)
             depth = _nloops(lines)
             lines.append("  " * depth + f"{st.at(idx)} = {r.at(idx)};")
             _close(lines, depth)
