@@ -104,11 +104,11 @@ def test_each_operation_equals_torch(name, fn, tmp_path):
 
 @needs_cc
 def test_nan_propagation_follows_torch(tmp_path):
-    """NaN through maximum, amax, clamp and argmax as torch has it (propagated, first NaN wins)."""
+    """NaN through maximum, amax, clamp, argmax and sign as torch has it (propagated, first NaN wins)."""
     x = PAD.clone()
     x[2] = float("nan")
     check(lambda p: [torch.maximum(p[:6], p[6:12]), p[:12].reshape(3, 4).amax(1), p[:6].clamp(-1, 1),
-                     torch.argmax(p[:12].reshape(3, 4), dim=1)], x, tmp_path)
+                     torch.argmax(p[:12].reshape(3, 4), dim=1), torch.sign(p[:6])], x, tmp_path)
 
 
 @needs_cc

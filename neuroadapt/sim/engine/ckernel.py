@@ -222,7 +222,7 @@ _ELEMENTWISE_1 = {
     _aten.floor.default: lambda x, dt: f"{_f(dt, 'floor')}({x})" if dt.is_floating_point else f"({x})",
     _aten.ceil.default: lambda x, dt: f"{_f(dt, 'ceil')}({x})" if dt.is_floating_point else f"({x})",
     _aten.trunc.default: lambda x, dt: f"{_f(dt, 'trunc')}({x})" if dt.is_floating_point else f"({x})",
-    _aten.sign.default: lambda x, dt: f"(({x} > 0) - ({x} < 0))",
+    _aten.sign.default: lambda x, dt: f"(({x} > 0) - ({x} < 0))",  # NaN -> 0, as torch 2.13 on CPU
     _aten.bitwise_not.default: lambda x, dt: f"(!{x})" if dt == torch.bool else f"(~{x})",
     _aten.logical_not.default: lambda x, dt: f"(!{x})",
     _aten.isnan.default: lambda x, dt: f"isnan({x})" if dt.is_floating_point else "0",
