@@ -124,8 +124,9 @@ class CompiledRunner(Runner):
 
 
 #: Members of one kernel up to which ``compile="auto"`` runs the C kernel for the rest of the run; a
-#: larger batch runs it only until its AOTInductor package is built (on the wing-rock case, one member:
-#: C kernel 110 k steps/s against the package's 32 k; 64 members: 220 k against 925 k run-steps/s).
+#: larger batch runs it only until its AOTInductor package is built (``neuroadapt bench``, 2026-12-25: one
+#: member, C kernel 64.2 k steps/s against the package's 11.7 k; 1024 members, 135 k against 959 k
+#: run-steps/s).
 CKERNEL_MAX_MEMBERS = 8
 #: Build the C kernel only when the eager steps left would take longer than this many seconds
 #: (environment ``NEUROADAPT_CKERNEL_MIN_S``): the trace, the code generation and the build cost 3–6 s
