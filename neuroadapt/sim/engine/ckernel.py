@@ -138,6 +138,14 @@ def _loops(shape: Sequence[int], var: str = "i") -> Tuple[List[str], List[str]]:
     return lines, names
 
 
+def _checked_index(var: str, expr: str, size: int, depth: int) -> List[str]:
+    """C lines reading index ``expr`` into ``var``, negative indices counted from the end; out of range:
+    the kernel's error flag is set and 0 used (the driver then raises ``IndexError``)."""
+    pad = "  " * depth
+    return [pad + f"int64_t {var} = (int64_t){expr};", pad + f"if ({var} < 0) {var} += {size};",
+            pad + f"if ({var} < 0 || {var} >= {size}) {{ *err = 1; {var} = 0; }}"]
+
+
 def _close(lines: List[str], opened: int) -> None:
     for d in reversed(range(opened)):
         lines.append("  " * d + "}")
@@ -480,14 +488,8 @@ class _Gen:
         if t in _FILLS:
             out = self.fresh(n, val)
             fill = _FILLS[t]
-            if fill is None:
-                fill = args[0] if t is _aten.scalar_tensor.default else args[-1]
-                if t is _aten.full_like.default:
-                    fill = args[1]
-                elif t is _aten.full.default:
-                    fill = args[1]
-                elif t is _aten.new_full.default:
-                    fill = args[2]
+            if fill is None:  # the value is an argument: scalar_tensor(v), full(size, v), full_like(x, v), new_full(x, size, v)
+                fill = args[{_aten.scalar_tensor.default: 0, _aten.new_full.default: 2}.get(t, 1)]
             if isinstance(fill, torch.fx.Node):
                 self.fail(n, "a fill value that is a tensor")
             return self.elementwise(out, lambda idx: _literal(fill, val.dtype))
@@ -760,11 +762,8 @@ class _Gen:
             if d < p0:
                 xi.append(idx[d])
             elif d in pos:
-                r = irefs[pos.index(d)]
                 v = f"k{d}"
-                lines.append("  " * depth + f"int64_t {v} = (int64_t){r.at(bidx, bshape)};")
-                lines.append("  " * depth + f"if ({v} < 0) {v} += {x.shape[d]};")
-                lines.append("  " * depth + f"if ({v} < 0 || {v} >= {x.shape[d]}) {{ *err = 1; {v} = 0; }}")
+                lines += _checked_index(v, irefs[pos.index(d)].at(bidx, bshape), x.shape[d], depth)
                 xi.append(v)
             else:
                 xi.append(idx[d - len(pos) + nb])
@@ -773,33 +772,26 @@ class _Gen:
         self.emit(lines)
 
     def gather(self, n, val):
-        x = self.ref(n.args[0])
-        dim = n.args[1] % max(1, len(x.shape))
-        ix = self.ref(n.args[2])
-        out = self.fresh(n, val)
-        lines, idx = _loops(out.shape)
-        depth = _nloops(lines)
-        lines.append("  " * depth + f"int64_t g = (int64_t){ix.at(idx)};")
-        lines.append("  " * depth + f"if (g < 0) g += {x.shape[dim]};")
-        lines.append("  " * depth + f"if (g < 0 || g >= {x.shape[dim]}) {{ *err = 1; g = 0; }}")
-        xi = list(idx)
-        xi[dim] = "g"
-        lines.append("  " * depth + f"{out.at(idx)} = {_Ref(x.base, x.dtype, x.shape, x.stride, x.off).at(xi)};")
-        _close(lines, depth)
-        self.emit(lines)
+        # out[i] = x[i with dim replaced by index[i]]
+        self._take(n, val, lambda ix, idx, dim: ix.at(idx))
 
     def index_select(self, n, val):
+        # out[i] = x[i with dim replaced by index[i_dim]]
+        self._take(n, val, lambda ix, idx, dim: ix.at([idx[dim]] if ix.shape else []))
+
+    def _take(self, n, val, index_at):
+        """``gather`` / ``index_select`` (``x, dim, index``): along ``dim`` read ``x`` at the index tensor's
+        value, ``index_at(index, loop indices, dim)``, bounds-checked."""
         x = self.ref(n.args[0])
         dim = n.args[1] % max(1, len(x.shape))
         ix = self.ref(n.args[2])
         out = self.fresh(n, val)
         lines, idx = _loops(out.shape)
         depth = _nloops(lines)
-        lines.append("  " * depth + f"int64_t g = (int64_t){ix.at([idx[dim]] if ix.shape else [])};")
-        lines.append("  " * depth + f"if (g < 0) g += {x.shape[dim]};")
-        lines.append("  " * depth + f"if (g < 0 || g >= {x.shape[dim]}) {{ *err = 1; g = 0; }}")
+        lines += _checked_index("g", index_at(ix, idx, dim), x.shape[dim], depth)
         xi = list(idx)
         xi[dim] = "g"
+        # the dim read at g even where x has one entry there (:meth:`_Ref.at` skips size-1 dims)
         X = _Ref(x.base, x.dtype, tuple(max(2, s) if d == dim else s for d, s in enumerate(x.shape)), x.stride, x.off)
         lines.append("  " * depth + f"{out.at(idx)} = {X.at(xi)};")
         _close(lines, depth)
@@ -909,8 +901,9 @@ class _Gen:
                 if r is not None:
                     live_until[r] = max(live_until.get(r, i), self.last_use.get(a, i))
             # free storages whose every viewer has been read for the last time
+            # (the carried outputs' storages live to the end: their last reader is the output node)
             for root, end in list(live_until.items()):
-                if end <= i and root in self.owned and root not in self._pinned(outs):
+                if end <= i and root in self.owned:
                     dt, off, sz = self.owned.pop(root)
                     self.ws.release(dt, off, sz)
                     del live_until[root]
@@ -939,11 +932,6 @@ class _Gen:
             raise UnsupportedOp("the step's first output is not k + 1")
         sizes = dict(self.ws.top)
         return self.lines, sizes, copies
-
-    def _pinned(self, outs) -> set:
-        if not hasattr(self, "_pin"):
-            self._pin = {self.storage_of.get(o) for o in outs if isinstance(o, torch.fx.Node)}
-        return self._pin
 
 
 def _conv(x: str, src: torch.dtype, dst: torch.dtype) -> str:
