@@ -137,14 +137,19 @@ CKERNEL_MIN_REMAINING_S = 10.0
 CKERNEL_TRACE_S = 4.0
 
 
-def ckernel_min_remaining_s() -> float:
-    """:data:`CKERNEL_MIN_REMAINING_S`, or the environment's ``NEUROADAPT_CKERNEL_MIN_S`` where set."""
+def _env_seconds(name: str, default: float) -> float:
+    """The environment's ``name`` as seconds, ``default`` where it is unset or not a number."""
     import os
 
     try:
-        return float(os.environ.get("NEUROADAPT_CKERNEL_MIN_S", CKERNEL_MIN_REMAINING_S))
+        return float(os.environ.get(name, default))
     except ValueError:
-        return CKERNEL_MIN_REMAINING_S
+        return default
+
+
+def ckernel_min_remaining_s() -> float:
+    """:data:`CKERNEL_MIN_REMAINING_S`, or the environment's ``NEUROADAPT_CKERNEL_MIN_S`` where set."""
+    return _env_seconds("NEUROADAPT_CKERNEL_MIN_S", CKERNEL_MIN_REMAINING_S)
 
 
 def ckernel_available(device: torch.device) -> Optional[str]:
@@ -229,12 +234,7 @@ AUTO_PROBE_S = 2.0
 AUTO_MIN_REMAINING_S = 20.0
 def auto_min_remaining_s() -> float:
     """:data:`AUTO_MIN_REMAINING_S`, or the environment's ``NEUROADAPT_COMPILE_MIN_S`` where set."""
-    import os
-
-    try:
-        return float(os.environ.get("NEUROADAPT_COMPILE_MIN_S", AUTO_MIN_REMAINING_S))
-    except ValueError:
-        return AUTO_MIN_REMAINING_S
+    return _env_seconds("NEUROADAPT_COMPILE_MIN_S", AUTO_MIN_REMAINING_S)
 
 
 def compile_detached() -> bool:
@@ -319,12 +319,14 @@ class AutoRunner(Runner):
             self.auto["ckernel_cache"] = f"failed: {why}"
             return False
         self.compile_s += time.perf_counter() - tic
-        self._ck = ck
-        self._phase = "ckernel"
-        self.engine = "ckernel"
-        self.auto.update(ckernel_s=ck.build_s, ckernel_cache=ck.cached, ckernel_at_step=k,
-                         trace_s=ck.chunk.trace_s if self.auto["trace_s"] is None else self.auto["trace_s"])
+        self._use_ckernel(ck, k, ck.chunk.trace_s if self.auto["trace_s"] is None else self.auto["trace_s"])
         return True
+
+    def _use_ckernel(self, ck, k: int, trace_s: float) -> None:
+        """Run on the C kernel ``ck`` from step ``k`` on."""
+        self._ck = ck
+        self._phase = self.engine = "ckernel"
+        self.auto.update(ckernel_s=ck.build_s, ckernel_cache=ck.cached, ckernel_at_step=k, trace_s=trace_s)
 
     def _decide(self, k: int, carry: Carry) -> None:
         from .engine import compile_available
@@ -399,11 +401,9 @@ class AutoRunner(Runner):
                 ck = None
             self.compile_s += time.perf_counter() - tic
             if ck is not None:
-                self._ck = ck
-                self._phase, self.engine = "ckernel", "ckernel"
-                self.auto.update(ckernel_s=ck.build_s, ckernel_cache=ck.cached, ckernel_at_step=k, trace_s=0.0,
-                                 decision="C kernel from the first step (built: %s; key from the fingerprint "
-                                          "index, no trace)" % ck.cached)
+                self._use_ckernel(ck, k, 0.0)
+                self.auto["decision"] = (f"C kernel from the first step (built: {ck.cached}; key from the "
+                                         f"fingerprint index, no trace)")
                 return True
         if compile_available(self.device) is not None:
             return False
