@@ -8,11 +8,11 @@ import math
 import numpy as np
 import pytest
 import torch
-from torch.fx.experimental.proxy_tensor import make_fx
 
 import neuroadapt as na
 from neuroadapt.sim import ClosedLoop, runners
-from neuroadapt.sim.engine import DECOMPOSITIONS, ckernel, lift_and_fold, pool_constants
+from neuroadapt.sim.engine import ckernel, lift_and_fold, pool_constants
+from neuroadapt.sim.engine.graph import trace
 
 from test_engine import GAMMAS, RUN, X0, assert_same_run, small_loop
 
@@ -36,7 +36,7 @@ def run_c(fn, x, tmp_path, consts=()):
 
     k = torch.zeros((), dtype=torch.long)
     with torch.no_grad():
-        gm = make_fx(step, tracing_mode="fake", decomposition_table=DECOMPOSITIONS)(k, k.clone(), x, *consts)
+        gm = trace(step, k, k.clone(), x, *consts)
         gm, lifted = lift_and_fold(gm)  # the tensor constants become inputs, as in the engine
         gm, pools = pool_constants(gm, 3 + len(consts), lifted)
     src, work = ckernel.generate(gm, (k, k.clone(), x, *consts, *pools), 1)
@@ -118,7 +118,7 @@ def test_an_untranslated_operation_is_named():
         return k + 1, _pack([w])
 
     k = torch.zeros((), dtype=torch.long)
-    gm = make_fx(step, tracing_mode="fake", decomposition_table=DECOMPOSITIONS)(k, k.clone(), PAD)
+    gm = trace(step, k, k.clone(), PAD)
     with pytest.raises(ckernel.UnsupportedOp, match="eigh"):
         ckernel.generate(gm, (k, k.clone(), PAD), 1)
 

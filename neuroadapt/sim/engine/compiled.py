@@ -12,7 +12,7 @@ from typing import Callable, Dict, Optional, Tuple
 import torch
 
 from .carry import Carry, Packer, PoolCarry
-from .graph import DECOMPOSITIONS, check_no_member_constants, lift_and_fold, pool_constants
+from .graph import check_no_member_constants, lift_and_fold, pool_constants, trace
 from .program import StepProgram, warn_once
 
 Tensor = torch.Tensor
@@ -163,9 +163,7 @@ class CompiledChunk:
         return self.key is not None
 
     def trace(self) -> None:
-        """Trace the step (:func:`~torch.fx.experimental.proxy_tensor.make_fx`), rewrite it and key it."""
-        from torch.fx.experimental.proxy_tensor import make_fx
-
+        """Trace the step (:func:`~neuroadapt.sim.engine.graph.trace`), rewrite it and key it."""
         program, carry0, packer = self._program, self._carry0, self.packer
         dev = program.plan.device
 
@@ -176,8 +174,7 @@ class CompiledChunk:
         k_ex = torch.zeros((), dtype=torch.long, device=dev)
         pools0 = packer.pack(carry0)
         with torch.no_grad():
-            gm = make_fx(flat_step, tracing_mode="fake", decomposition_table=DECOMPOSITIONS,
-                         _allow_non_fake_inputs=True)(k_ex, k_ex.clone(), *pools0)
+            gm = trace(flat_step, k_ex, k_ex.clone(), *pools0)
             if self._forbid is not None:
                 check_no_member_constants(gm, self._forbid)
             gm, consts = lift_and_fold(gm)

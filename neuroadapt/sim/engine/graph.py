@@ -12,6 +12,8 @@ from typing import Dict, List, Tuple
 
 import torch
 
+from .tracer import record
+
 Tensor = torch.Tensor
 
 _aten = torch.ops.aten
@@ -50,6 +52,13 @@ _VIEW_OPS = {_aten.view.default, _aten._unsafe_view.default, _aten.reshape.defau
              _aten.transpose.int, _aten.squeeze.dim, _aten.squeeze.dims, _aten.squeeze.default,
              _aten.unsqueeze.default, _aten.alias.default, _aten.diagonal.default, _aten.as_strided.default,
              _aten.unbind.int, _aten.split.Tensor, _aten.split_with_sizes.default, _aten.detach.default}
+
+
+def trace(f, *args: Tensor) -> torch.fx.GraphModule:
+    """The aten graph of ``f(*args)`` with :data:`DECOMPOSITIONS` applied
+    (:func:`~neuroadapt.sim.engine.tracer.record`: the graph ``make_fx`` gives, without importing the
+    compiler stack)."""
+    return record(f, *args, decompositions=DECOMPOSITIONS)
 
 
 def _pure(target) -> bool:
