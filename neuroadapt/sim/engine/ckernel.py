@@ -949,40 +949,38 @@ def _contig(shape) -> List[int]:
     return list(reversed(st))
 
 
-def _to_meta(a: Tensor) -> Tensor:
-    m = torch.empty_strided(tuple(a.shape), tuple(a.stride()), dtype=a.dtype, device="meta")
-    if a.storage_offset():
-        base = torch.empty(int(a.storage_offset()) + max(1, _extent(a)), dtype=a.dtype, device="meta")
-        m = base.as_strided(tuple(a.shape), tuple(a.stride()), int(a.storage_offset()))
+def _example(a: Tensor) -> Tensor:
+    """A copy of input ``a`` in a storage of its own, with ``a``'s shape, strides and storage offset."""
+    base = torch.empty(int(a.storage_offset()) + max(1, _extent(a)), dtype=a.dtype, device=a.device)
+    m = base.as_strided(tuple(a.shape), tuple(a.stride()), int(a.storage_offset()))
+    m.copy_(a)
     return m
 
 
 def propagate_meta(gm: torch.fx.GraphModule, args: Sequence[Tensor]) -> None:
-    """Set ``node.meta["val"]`` of every node of ``gm`` to its value on the ``meta`` device (shape,
-    strides, storage offset, aliasing) for inputs like ``args`` — what the translation reads.  Meta
-    kernels cost tens of microseconds an op, a tenth of fake-tensor propagation's."""
+    """Set ``node.meta["val"]`` of every node of ``gm`` to its value for inputs ``args`` (shape, strides,
+    storage offset, aliasing) — what the translation reads.
+
+    The graph is run once on copies of ``args`` by the CPU kernels themselves: the strides are those the
+    recording (:func:`~neuroadapt.sim.engine.tracer.record`) saw, so every view it recorded is valid for
+    them, and no Python meta kernel runs (their first call imports dynamo, about two seconds).  The
+    random-number state is restored afterwards."""
     env: Dict[torch.fx.Node, object] = {}
     phs = [n for n in gm.graph.nodes if n.op == "placeholder"]
     for n, a in zip(phs, args):
-        env[n] = _to_meta(a)
+        env[n] = _example(a)
         n.meta["val"] = env[n]
 
     def load(a):
         return env[a]
 
-    for n in gm.graph.nodes:
-        if n.op != "call_function":
-            continue
-        a = torch.fx.node.map_arg(n.args, load)
-        kw = dict(torch.fx.node.map_arg(n.kwargs, load))
-        if "device" in kw:
-            kw["device"] = torch.device("meta")
-        elif n.target in _FILLS and n.target not in (_aten.ones_like.default, _aten.zeros_like.default,
-                                                     _aten.full_like.default, _aten.empty_like.default):
-            kw["device"] = torch.device("meta")
-        v = n.target(*a, **kw)
-        env[n] = v
-        n.meta["val"] = v
+    with torch.random.fork_rng(devices=[]):
+        for n in gm.graph.nodes:
+            if n.op != "call_function":
+                continue
+            v = n.target(*torch.fx.node.map_arg(n.args, load), **torch.fx.node.map_arg(n.kwargs, load))
+            env[n] = v
+            n.meta["val"] = v
 
 
 def generate(gm: torch.fx.GraphModule, args: Sequence[Tensor], n_carry: int) -> Tuple[str, Dict[torch.dtype, int]]:
@@ -990,7 +988,7 @@ def generate(gm: torch.fx.GraphModule, args: Sequence[Tensor], n_carry: int) -> 
 
     ``gm(k, k0, *carry, *consts) -> (k + 1, *carry)`` is the step of :class:`CompiledChunk`; ``args``
     are example values of its inputs (``k``, ``k0``, then the carry and constant pools), used for the
-    shapes and strides of every node (fake-tensor propagation).  Returns the source and the workspace
+    shapes and strides of every node (:func:`propagate_meta`).  Returns the source and the workspace
     elements it needs per dtype.
     """
     with torch.no_grad():
