@@ -583,7 +583,7 @@ class ClosedLoop:
             step written out as C and built by the system compiler in about a second,
             :mod:`neuroadapt.sim.engine.ckernel`).  ``"auto"`` (default): eager at once; when the first
             steps show the eager steps left would take more than ``NEUROADAPT_CKERNEL_MIN_S`` seconds
-            (10 by default) the run goes on on the C kernel, and a batch of more than 8 members whose
+            (3 by default) the run goes on on the C kernel, and a batch of more than 8 members whose
             eager steps left exceed ``NEUROADAPT_COMPILE_MIN_S`` (20 s) also has its package compiled in
             another process meanwhile and switches to it when ready
             (:class:`~neuroadapt.sim.runners.AutoRunner`; ``SimResult.info["auto"]`` says what

@@ -129,12 +129,12 @@ class CompiledRunner(Runner):
 #: run-steps/s).
 CKERNEL_MAX_MEMBERS = 8
 #: Build the C kernel only when the eager steps left would take longer than this many seconds
-#: (environment ``NEUROADAPT_CKERNEL_MIN_S``): the trace, the code generation and the build cost 3–6 s
-#: on a 2-core machine (the first trace of a process imports the tracing parts of torch, about 2 s).
-CKERNEL_MIN_REMAINING_S = 10.0
-#: The part of that cost each run pays even when the kernel is built: the trace (a study's tasks of one
-#: shape share the library, not the trace; :func:`neuroadapt.study.study.study_compile_env`).
-CKERNEL_TRACE_S = 4.0
+#: (environment ``NEUROADAPT_CKERNEL_MIN_S``): the trace, the code generation and the build cost
+#: 0.55–1.0 s in a fresh process on a 2-core machine (shipped configs, 2026-12-25), about a third of this.
+CKERNEL_MIN_REMAINING_S = 3.0
+#: The part of that cost each run pays even when the kernel is built: the trace (0.3–0.7 s; a study's
+#: tasks of one shape share the library, not the trace; :func:`neuroadapt.study.study.study_compile_env`).
+CKERNEL_TRACE_S = 1.0
 
 
 def _env_seconds(name: str, default: float) -> float:
