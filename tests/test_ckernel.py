@@ -145,7 +145,7 @@ def gain_loop(gammas):
 
 @needs_cc
 def test_auto_runs_the_c_kernel_after_the_probe_and_reuses_it(monkeypatch, tmp_path):
-    """``compile="auto"`` on a small batch: the probe's eager steps, then the C kernel, equal to the eager
+    """``compile="auto"`` on a small batch: the probe's first eager steps, then the C kernel, equal to the eager
     engine; a changed gain reuses the built kernel (gains are inputs, the graph is the same); the same
     loop again starts on it from the first step (the fingerprint index)."""
     monkeypatch.setenv("NEUROADAPT_CACHE_DIR", str(tmp_path / "cache"))
@@ -156,7 +156,8 @@ def test_auto_runs_the_c_kernel_after_the_probe_and_reuses_it(monkeypatch, tmp_p
     auto = gain_loop(GAMMAS).simulate(**run, compile="auto")
     a = auto.info["auto"]
     assert auto.info["engine"] == "ckernel" and a["decision"] == "C kernel", a
-    assert a["ckernel_at_step"] == runners.AUTO_PROBE_STEPS and a["ckernel_cache"] is None, a
+    # a threshold of 0 s: the first timed steps already show that the kernel pays
+    assert a["ckernel_at_step"] == runners.AUTO_EARLY_STEPS and a["ckernel_cache"] is None, a
     assert_same_run(auto, eager, tol=1e-12)
     other = gain_loop([7.0, 3.0, 40.0]).simulate(**run, compile="auto")
     assert other.info["engine"] == "ckernel" and other.info["auto"]["ckernel_cache"] == "memory", other.info

@@ -310,7 +310,7 @@ def test_workers_from_env_reads_a_positive_integer(monkeypatch):
             workers_from_env("NEUROADAPT_TEST_JOBS", 3)
 
 
-def test_study_compile_threshold_is_study_wide():
+def test_study_compile_threshold_is_study_wide(monkeypatch):
     """``compile="auto"`` in a study weighs the whole study's eager time: the per-task threshold is the
     single-run one over the number of tasks, and a task's background compile outlives the task."""
     from neuroadapt.sim.runners import auto_min_remaining_s
@@ -320,11 +320,16 @@ def test_study_compile_threshold_is_study_wide():
     env = study_compile_env(16)
     assert float(env["NEUROADAPT_COMPILE_MIN_S"]) == pytest.approx(auto_min_remaining_s() / 16)
     assert env["NEUROADAPT_COMPILE_DETACH"] == "1"
-    # the C kernel's library is shared, each task's trace is not: divided, but never below the trace
-    from neuroadapt.sim.runners import CKERNEL_TRACE_S, ckernel_min_remaining_s
+    # the C kernel's library is shared, each task's trace is not: divided, but never below the trace,
+    # and never above the single-run threshold
+    from neuroadapt.sim.runners import CKERNEL_TRACE_S
 
-    assert float(env["NEUROADAPT_CKERNEL_MIN_S"]) == max(CKERNEL_TRACE_S, ckernel_min_remaining_s() / 16)
-    assert float(study_compile_env(2)["NEUROADAPT_CKERNEL_MIN_S"]) == ckernel_min_remaining_s() / 2
+    monkeypatch.setenv("NEUROADAPT_CKERNEL_MIN_S", "30")
+    assert float(study_compile_env(16)["NEUROADAPT_CKERNEL_MIN_S"]) == 30 / 16
+    assert float(study_compile_env(2)["NEUROADAPT_CKERNEL_MIN_S"]) == 15
+    assert float(study_compile_env(1000)["NEUROADAPT_CKERNEL_MIN_S"]) == CKERNEL_TRACE_S
+    monkeypatch.setenv("NEUROADAPT_CKERNEL_MIN_S", repr(CKERNEL_TRACE_S / 4))
+    assert float(study_compile_env(1000)["NEUROADAPT_CKERNEL_MIN_S"]) == CKERNEL_TRACE_S / 4
 
 
 @pytest.mark.slow

@@ -228,6 +228,12 @@ class CKernelRunner(Runner):
 #: :data:`AUTO_PROBE_S` seconds).
 AUTO_PROBE_STEPS = 200
 AUTO_PROBE_S = 2.0
+#: It decides after this many steps already when their time says the eager steps left would take
+#: :data:`AUTO_EARLY_FACTOR` times the C kernel's threshold (the first step, which pays one-time
+#: costs, is not timed): a long run then does not pay 180 more eager steps (0.5-0.7 s on a 2-core
+#: machine) for an answer that is clear.
+AUTO_EARLY_STEPS = 20
+AUTO_EARLY_FACTOR = 3.0
 #: Compile only when the eager steps left would take longer than this many seconds (environment
 #: ``NEUROADAPT_COMPILE_MIN_S``): below it, the trace (seconds, in this process) and a compile that
 #: cannot finish in time would not pay.
@@ -256,8 +262,9 @@ class AutoRunner(Runner):
     1. Before the first step, a run whose kernel is already built (the fingerprint index gives its key
        without a trace, :mod:`~neuroadapt.sim.engine.fingerprint`) starts on it: the C kernel for up to
        :data:`CKERNEL_MAX_MEMBERS` members, the AOTInductor package otherwise.
-    2. Else the first :data:`AUTO_PROBE_STEPS` steps run eagerly and are timed.  When the eager steps
-       left would take under :data:`CKERNEL_MIN_REMAINING_S` seconds, the run stays eager.
+    2. Else the first :data:`AUTO_PROBE_STEPS` steps run eagerly and are timed (the decision comes after
+       :data:`AUTO_EARLY_STEPS` when they already show a long run).  When the eager steps left would take
+       under :data:`CKERNEL_MIN_REMAINING_S` seconds, the run stays eager.
     3. Otherwise the step is traced (in this process) and built as a C kernel
        (:mod:`~neuroadapt.sim.engine.ckernel`, seconds), and the run goes on on it at once.
     4. A batch of more than :data:`CKERNEL_MAX_MEMBERS` members whose eager steps left would take over
@@ -286,6 +293,7 @@ class AutoRunner(Runner):
         self._bg = None
         self._layout: dict = {}
         self._probe_steps = 0
+        self._timed_steps = 0
         self._tried_cached = False
         self._probe_s = 0.0
         self._step_s: Optional[float] = None
@@ -328,10 +336,18 @@ class AutoRunner(Runner):
         self._phase = self.engine = "ckernel"
         self.auto.update(ckernel_s=ck.build_s, ckernel_cache=ck.cached, ckernel_at_step=k, trace_s=trace_s)
 
+    def _clear(self, k: int) -> bool:
+        """After :data:`AUTO_EARLY_STEPS` steps: the eager steps left would clearly take long enough for
+        the C kernel (:data:`AUTO_EARLY_FACTOR` times its threshold)."""
+        if self._probe_steps != AUTO_EARLY_STEPS or not self._timed_steps:
+            return False
+        left = self._probe_s / self._timed_steps * (self.n_steps - k)
+        return left >= AUTO_EARLY_FACTOR * ckernel_min_remaining_s() and ckernel_available(self.device) is None
+
     def _decide(self, k: int, carry: Carry) -> None:
         from .engine import compile_available
 
-        self._step_s = self._probe_s / max(1, self._probe_steps)
+        self._step_s = (self._probe_s / self._timed_steps) if self._timed_steps else self._probe_s
         self.auto["eager_step_s"] = self._step_s
         left = self._step_s * (self.n_steps - k)
         min_s, ck_min = auto_min_remaining_s(), ckernel_min_remaining_s()
@@ -480,11 +496,15 @@ class AutoRunner(Runner):
         if self._phase == "probe" and not self._tried_cached and self._try_cached(k, carry):
             return self.advance(k, k1, carry)
         if self._phase == "probe":
-            kk = min(k1, k + AUTO_PROBE_STEPS - self._probe_steps)
+            first = self._probe_steps == 0
+            upto = 1 if first else (AUTO_EARLY_STEPS if self._probe_steps < AUTO_EARLY_STEPS else AUTO_PROBE_STEPS)
+            kk = min(k1, k + upto - self._probe_steps)
             carry, kk, s = self._eager.advance(k, kk, carry)
             self._probe_steps += kk - k
-            self._probe_s += s
-            if self._probe_steps >= AUTO_PROBE_STEPS or self._probe_s >= AUTO_PROBE_S:
+            if not first:  # the first step's one-time costs are not the eager engine's rate
+                self._timed_steps += kk - k
+                self._probe_s += s
+            if self._probe_steps >= AUTO_PROBE_STEPS or self._probe_s >= AUTO_PROBE_S or self._clear(kk):
                 self._decide(kk, carry)
             return carry, kk, s
         if self._bg is not None and self._poll(k):

@@ -266,15 +266,16 @@ def study_compile_env(n_tasks: int) -> Dict[str, str]:
     left to finish when the task ends (``NEUROADAPT_COMPILE_DETACH``), and the other tasks wait for it
     rather than compiling it again (the package's lock file).  The C kernel is built once too, but each
     task traces its own step (seconds): a task runs it when its eager steps left exceed
-    ``NEUROADAPT_CKERNEL_MIN_S`` / ``n_tasks``, and at least :data:`~neuroadapt.sim.runners.CKERNEL_TRACE_S`.
-    One task: the single-run rule.
+    ``NEUROADAPT_CKERNEL_MIN_S`` / ``n_tasks``, and at least :data:`~neuroadapt.sim.runners.CKERNEL_TRACE_S`
+    (never more than the single-run threshold).  One task: the single-run rule.
     """
     if n_tasks <= 1:
         return {}
     from ..sim.runners import CKERNEL_TRACE_S, auto_min_remaining_s, ckernel_min_remaining_s
 
+    ck = ckernel_min_remaining_s()
     return {"NEUROADAPT_COMPILE_MIN_S": repr(auto_min_remaining_s() / n_tasks),
-            "NEUROADAPT_CKERNEL_MIN_S": repr(max(CKERNEL_TRACE_S, ckernel_min_remaining_s() / n_tasks)),
+            "NEUROADAPT_CKERNEL_MIN_S": repr(max(min(CKERNEL_TRACE_S, ck), ck / n_tasks)),
             "NEUROADAPT_COMPILE_DETACH": "1"}
 
 
