@@ -1,12 +1,14 @@
 """Suite-wide settings.
 
-Runs with ``compile="auto"`` use the eager engine in the suite (``NEUROADAPT_COMPILE_MIN_S`` and
-``NEUROADAPT_CKERNEL_MIN_S`` are set out of reach unless the caller sets them): a cold compilation of a
-new step costs minutes on a 2-core machine, more than the short runs of the suite gain from it, and
-the engine ``"auto"`` picks depends on the measured step time, which would make a test's bits depend on
-the machine's load.  ``tests/test_engine.py`` and ``tests/test_ckernel.py`` choose their engines
-explicitly (``compile=True``, ``"c"``, or ``"auto"`` with the thresholds set) and check them against the
-eager one.  A background
+The engine ``"auto"`` picks must not depend on the measured step time (a test's bits would depend on
+the machine's load), so the suite fixes both thresholds: ``NEUROADAPT_CKERNEL_MIN_S=0`` — every
+``"auto"`` run of 20 steps or more goes on on the C kernel after its first 20 eager steps (or from
+step 0 when the kernel is built and indexed), which is what a user's runs longer than a few seconds
+get, at 0.3–1 s of trace and build per loop shape — and ``NEUROADAPT_COMPILE_MIN_S`` out of reach (an
+AOTInductor package costs 25–65 s per shape, more than the suite's runs gain).  A test that needs
+another rule sets the variables itself; ``tests/test_engine.py`` and ``tests/test_ckernel.py`` choose
+their engines explicitly (``compile=True``, ``"c"``, ``False``, or ``"auto"`` with the thresholds set)
+and check them against the eager one.  A background
 compile that outlives its run is stopped (``NEUROADAPT_COMPILE_DETACH=0``), so no compile keeps running
 after the test that started it.
 
@@ -18,7 +20,7 @@ import os
 import torch
 
 os.environ.setdefault("NEUROADAPT_COMPILE_MIN_S", "1e12")
-os.environ.setdefault("NEUROADAPT_CKERNEL_MIN_S", "1e12")
+os.environ.setdefault("NEUROADAPT_CKERNEL_MIN_S", "0")
 os.environ.setdefault("NEUROADAPT_COMPILE_DETACH", "0")
 if os.environ.get("PYTEST_XDIST_WORKER"):
     torch.set_num_threads(1)

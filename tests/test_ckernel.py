@@ -149,14 +149,14 @@ def test_auto_runs_the_c_kernel_after_the_probe_and_reuses_it(monkeypatch, tmp_p
     engine; a changed gain reuses the built kernel (gains are inputs, the graph is the same); the same
     loop again starts on it from the first step (the fingerprint index)."""
     monkeypatch.setenv("NEUROADAPT_CACHE_DIR", str(tmp_path / "cache"))
-    monkeypatch.setenv("NEUROADAPT_CKERNEL_MIN_S", "0")
+    monkeypatch.setenv("NEUROADAPT_CKERNEL_MIN_S", "1e-6")
     monkeypatch.setattr(ckernel, "_BUILT", {})
     run = dict(T=0.5, dt=1e-3, batch=3, record_every=5)
     eager = gain_loop(GAMMAS).simulate(**run, compile=False)
     auto = gain_loop(GAMMAS).simulate(**run, compile="auto")
     a = auto.info["auto"]
     assert auto.info["engine"] == "ckernel" and a["decision"] == "C kernel", a
-    # a threshold of 0 s: the first timed steps already show that the kernel pays
+    # a threshold of 1 µs: the first timed steps already show that the kernel pays
     assert a["ckernel_at_step"] == runners.AUTO_EARLY_STEPS and a["ckernel_cache"] is None, a
     assert_same_run(auto, eager, tol=1e-12)
     other = gain_loop([7.0, 3.0, 40.0]).simulate(**run, compile="auto")
@@ -169,6 +169,25 @@ def test_auto_runs_the_c_kernel_after_the_probe_and_reuses_it(monkeypatch, tmp_p
     monkeypatch.setattr(ckernel, "_BUILT", {})
     disk = gain_loop(GAMMAS).simulate(**run, compile="c")
     assert disk.info["compile_cache"] == "disk", disk.info
+
+
+@needs_cc
+def test_a_zero_threshold_runs_the_c_kernel_from_the_first_step_cached_or_not(monkeypatch, tmp_path):
+    """``NEUROADAPT_CKERNEL_MIN_S=0`` (the suite's setting): no probe, so a run's bits are the C kernel's
+    whether its kernel was built before (fingerprint index) or not (trace at step 0)."""
+    monkeypatch.setenv("NEUROADAPT_CACHE_DIR", str(tmp_path / "cache"))
+    monkeypatch.setenv("NEUROADAPT_CKERNEL_MIN_S", "0")
+    monkeypatch.setattr(ckernel, "_BUILT", {})
+    run = dict(T=0.3, dt=1e-3, batch=3, record_every=3)
+    cold = gain_loop(GAMMAS).simulate(**run, compile="auto")
+    warm = gain_loop(GAMMAS).simulate(**run, compile="auto")
+    c = gain_loop(GAMMAS).simulate(**run, compile="c")
+    assert cold.info["auto"]["ckernel_at_step"] == 0 and cold.info["auto"]["ckernel_cache"] is None, cold.info
+    assert warm.info["auto"]["ckernel_at_step"] == 0 and "fingerprint index" in warm.info["auto"]["decision"]
+    for res in (cold, warm):
+        assert res.info["engine"] == "ckernel"
+        for k in c.trajectory.signals:
+            np.testing.assert_array_equal(res.trajectory[k], c.trajectory[k], err_msg=k)
 
 
 def test_auto_stays_eager_when_the_c_kernel_would_not_pay(monkeypatch):

@@ -253,6 +253,7 @@ def test_a_compile_the_run_did_not_wait_for_serves_the_next_run(tmp_path, monkey
     monkeypatch.setenv("NEUROADAPT_COMPILE_MIN_S", "0")
     monkeypatch.setenv("NEUROADAPT_COMPILE_DETACH", "1")
     monkeypatch.setattr(runners, "CKERNEL_MAX_MEMBERS", 0)  # the package path, not the C kernel's
+    monkeypatch.setenv("NEUROADAPT_CKERNEL_MIN_S", "1e12")  # eager while it compiles, not the C kernel
     first = varied_loop(gammas=[7.0, 3.0, 40.0]).simulate(**RUN, compile="auto")
     assert first.info["engine"] == "eager" and "left to finish" in first.info["auto"]["decision"], first.info
     locks = lambda: list((tmp_path / "cache").rglob("*.lock"))  # noqa: E731
@@ -269,8 +270,9 @@ def test_a_compile_the_run_did_not_wait_for_serves_the_next_run(tmp_path, monkey
 
 
 def test_auto_stays_eager_for_a_short_run_and_says_why(monkeypatch):
-    """A run whose eager steps left take less than NEUROADAPT_COMPILE_MIN_S stays eager, bit for bit."""
+    """A run whose eager steps left take less than the thresholds stays eager, bit for bit."""
     monkeypatch.setenv("NEUROADAPT_COMPILE_MIN_S", "1e9")
+    monkeypatch.setenv("NEUROADAPT_CKERNEL_MIN_S", "1e9")
     auto = shared_gain_loop().simulate(0.3, 1e-3, batch=2, compile="auto")
     eager = shared_gain_loop().simulate(0.3, 1e-3, batch=2, compile=False)
     assert auto.info["engine"] == "eager" and auto.info["auto"]["decision"].startswith("eager: short run")
@@ -360,9 +362,11 @@ def test_bench_compile_check_reports_the_engine_and_the_fallback_reason(monkeypa
 
 
 @pytest.mark.slow
-def test_bench_auto_section_times_both_engines_in_fresh_processes():
+def test_bench_auto_section_times_both_engines_in_fresh_processes(monkeypatch):
     """A run too short to compile: both rows run eagerly, and the auto row says why."""
     from neuroadapt.bench import auto_bench
+
+    monkeypatch.setenv("NEUROADAPT_CKERNEL_MIN_S", "1e9")  # the processes' thresholds: the run is short
 
     doc = auto_bench(steps=(300,), log=lambda m: None)  # past the 200 timed steps, far below 20 s
     (row,) = doc["rows"]

@@ -282,7 +282,11 @@ def test_metrics_json_records_provenance(tmp_path):
     run_to_dir(cfg, tmp_path / "o", figures=False, progress=False)
     info = json.loads((tmp_path / "o" / "metrics.json").read_text())["info"]
     assert info["versions"]["torch"] == torch.__version__ and info["versions"]["numpy"] == np.__version__
-    assert info["engine"] == "eager" and info["dtype"] == "float64" and info["device"] == "cpu"
+    from neuroadapt.sim.engine import ckernel
+
+    # the suite's "auto" takes the C kernel after its first 20 steps (tests/conftest.py)
+    assert info["engine"] == ("ckernel" if ckernel.compiler() else "eager"), info
+    assert info["dtype"] == "float64" and info["device"] == "cpu"
     assert info["host"] == socket.gethostname()
     text = (tmp_path / "o" / "config.yaml").read_text(encoding="utf-8")
     assert info["config_sha256"] == hashlib.sha256(text.encode("utf-8")).hexdigest()

@@ -262,7 +262,8 @@ class AutoRunner(Runner):
     1. Before the first step, a run whose kernel is already built (the fingerprint index gives its key
        without a trace, :mod:`~neuroadapt.sim.engine.fingerprint`) starts on it: the C kernel for up to
        :data:`CKERNEL_MAX_MEMBERS` members, the AOTInductor package otherwise.
-    2. Else the first :data:`AUTO_PROBE_STEPS` steps run eagerly and are timed (the decision comes after
+    2. Else (a threshold ``NEUROADAPT_CKERNEL_MIN_S=0`` builds the C kernel of a small batch at once)
+       the first :data:`AUTO_PROBE_STEPS` steps run eagerly and are timed (the decision comes after
        :data:`AUTO_EARLY_STEPS` when they already show a long run).  When the eager steps left would take
        under :data:`CKERNEL_MIN_REMAINING_S` seconds, the run stays eager.
     3. Otherwise the step is traced (in this process) and built as a C kernel
@@ -294,6 +295,7 @@ class AutoRunner(Runner):
         self._layout: dict = {}
         self._probe_steps = 0
         self._timed_steps = 0
+        self._ck_failed = False
         self._tried_cached = False
         self._probe_s = 0.0
         self._step_s: Optional[float] = None
@@ -325,6 +327,7 @@ class AutoRunner(Runner):
                                                f"without it")
             self.auto["ckernel_s"] = time.perf_counter() - tic
             self.auto["ckernel_cache"] = f"failed: {why}"
+            self._ck_failed = True
             return False
         self.compile_s += time.perf_counter() - tic
         self._use_ckernel(ck, k, ck.chunk.trace_s if self.auto["trace_s"] is None else self.auto["trace_s"])
@@ -335,6 +338,13 @@ class AutoRunner(Runner):
         self._ck = ck
         self._phase = self.engine = "ckernel"
         self.auto.update(ckernel_s=ck.build_s, ckernel_cache=ck.cached, ckernel_at_step=k, trace_s=trace_s)
+
+    def _always_ckernel(self, k: int) -> bool:
+        """A threshold of 0 s: any eager time left is worth the C kernel, so a small batch of at least
+        :data:`AUTO_EARLY_STEPS` steps builds it before its first step — the same bits whether the
+        kernel was built before or not (what the test suite relies on)."""
+        return (ckernel_min_remaining_s() <= 0 and self._small and self.n_steps - k >= AUTO_EARLY_STEPS
+                and ckernel_available(self.device) is None)
 
     def _clear(self, k: int) -> bool:
         """After :data:`AUTO_EARLY_STEPS` steps: the eager steps left would clearly take long enough for
@@ -351,7 +361,7 @@ class AutoRunner(Runner):
         self.auto["eager_step_s"] = self._step_s
         left = self._step_s * (self.n_steps - k)
         min_s, ck_min = auto_min_remaining_s(), ckernel_min_remaining_s()
-        ck_ok = ckernel_available(self.device) is None
+        ck_ok = ckernel_available(self.device) is None and not self._ck_failed
         want_ck = ck_ok and left >= ck_min
         want_pkg = (not self._small or not ck_ok) and left >= min_s
         if not (want_ck or want_pkg):
@@ -494,6 +504,10 @@ class AutoRunner(Runner):
             self._sync()
             return carry, k1, time.perf_counter() - tic
         if self._phase == "probe" and not self._tried_cached and self._try_cached(k, carry):
+            return self.advance(k, k1, carry)
+        if self._phase == "probe" and self._probe_steps == 0 and self._always_ckernel(k) and \
+                self._start_ckernel(k, carry):
+            self.auto["decision"] = "C kernel from the first step (NEUROADAPT_CKERNEL_MIN_S = 0)"
             return self.advance(k, k1, carry)
         if self._phase == "probe":
             first = self._probe_steps == 0

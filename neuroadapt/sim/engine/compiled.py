@@ -112,8 +112,9 @@ class _Chunk(torch.nn.Module):
 class CompiledChunk:
     """A compiled ``chunk(k0, k1, carry) -> carry`` running steps ``k0 .. k1 - 1`` of a program.
 
-    The step is traced with :func:`torch.fx.experimental.proxy_tensor.make_fx` (fake tensors, so a
-    branch on a tensor value fails the trace instead of being baked in), rewritten by
+    The step is recorded by :func:`~neuroadapt.sim.engine.tracer.record` (the aten calls of one step,
+    the graph ``make_fx`` gives; a branch on a tensor value fails the recording instead of being baked
+    in), rewritten by
     :func:`lift_and_fold`, exported with :func:`torch.export.export` and compiled ahead of time by
     AOTInductor (``torch._inductor.aoti_compile_and_package``): C++ kernels and a C++ driver that
     runs the while loop, for CPU; Triton kernels for CUDA.  Packages are kept under
