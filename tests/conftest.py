@@ -1,10 +1,11 @@
 """Suite-wide settings.
 
 The engine ``"auto"`` picks must not depend on the measured step time (a test's bits would depend on
-the machine's load), so the suite fixes both thresholds: ``NEUROADAPT_CKERNEL_MIN_S=0`` — every
-``"auto"`` run of 20 steps or more goes on on the C kernel after its first 20 eager steps (or from
-step 0 when the kernel is built and indexed), which is what a user's runs longer than a few seconds
-get, at 0.3–1 s of trace and build per loop shape — and ``NEUROADAPT_COMPILE_MIN_S`` out of reach (an
+the machine's load), so the suite fixes both thresholds: ``NEUROADAPT_CKERNEL_MIN_S=0`` — an
+``"auto"`` run of up to 8 members and 20 steps or more runs on the C kernel from its first step (built
+before it, so its bits do not depend on whether an earlier test built the kernel), a larger batch
+after its first 20 eager steps; what a user's runs longer than a few seconds get, at 0.3–1 s of trace
+and build per loop shape — and ``NEUROADAPT_COMPILE_MIN_S`` out of reach (an
 AOTInductor package costs 25–65 s per shape, more than the suite's runs gain).  A test that needs
 another rule sets the variables itself; ``tests/test_engine.py`` and ``tests/test_ckernel.py`` choose
 their engines explicitly (``compile=True``, ``"c"``, ``False``, or ``"auto"`` with the thresholds set)

@@ -94,9 +94,17 @@ def test_a_write_into_a_block_s_tensor_is_refused_and_leaves_it_unchanged():
         buf.add_(x)
         return (buf * 2,)
 
+    def through_a_view(x):
+        buf[:2].mul_(x[0])
+        return (x,)
+
     with pytest.raises(TraceError, match="add_"):
         record(f, torch.ones(3))
+    with pytest.raises(TraceError, match="mul_"):
+        record(through_a_view, torch.full((3,), 2.0))
     assert torch.equal(buf, torch.zeros(3))
+    fresh = record(lambda x: (torch.zeros(3).add_(x),), torch.ones(3))  # the step's own tensor: fine
+    assert torch.equal(fresh(torch.full((3,), 2.0))[0], torch.full((3,), 2.0))
 
 
 def _step_of(config, monkeypatch):

@@ -349,7 +349,7 @@ class AutoRunner(Runner):
     def _clear(self, k: int) -> bool:
         """After :data:`AUTO_EARLY_STEPS` steps: the eager steps left would clearly take long enough for
         the C kernel (:data:`AUTO_EARLY_FACTOR` times its threshold)."""
-        if self._probe_steps != AUTO_EARLY_STEPS or not self._timed_steps:
+        if self._probe_steps != AUTO_EARLY_STEPS or not self._timed_steps or self._ck_failed:
             return False
         left = self._probe_s / self._timed_steps * (self.n_steps - k)
         return left >= AUTO_EARLY_FACTOR * ckernel_min_remaining_s() and ckernel_available(self.device) is None

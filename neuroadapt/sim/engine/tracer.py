@@ -36,6 +36,7 @@ from typing import Callable, Dict, Mapping, Optional
 import torch
 from torch.utils._python_dispatch import TorchDispatchMode
 from torch.utils._pytree import tree_flatten, tree_map
+from torch.multiprocessing.reductions import StorageWeakRef
 from torch.utils.weak import WeakTensorKeyDictionary
 
 Tensor = torch.Tensor
@@ -63,6 +64,7 @@ class _Recorder(TorchDispatchMode):
         self.root, self.graph, self.decompositions = root, graph, decompositions
         self.nodes = WeakTensorKeyDictionary()
         self.const_names: Dict[int, str] = {}  # id of a constant (alive: an attribute of ``root``) → name
+        self.const_storages: set = set()  # their storages: a view of a constant is not the step's own
 
     @classmethod
     def _should_skip_dynamo(cls) -> bool:
@@ -85,6 +87,7 @@ class _Recorder(TorchDispatchMode):
         if name is None:
             name = f"_tensor_constant{len(self.const_names)}"
             self.const_names[id(a)] = name
+            self.const_storages.add(StorageWeakRef(a.untyped_storage()))
             setattr(self.root, name, a)
         node = self.graph.get_attr(name)
         node.meta["val"] = torch.empty_strided(a.shape, a.stride(), dtype=a.dtype, device="meta")
@@ -98,7 +101,8 @@ class _Recorder(TorchDispatchMode):
                 continue
             v = args[i] if i < len(args) and not arg.kwarg_only else kwargs.get(arg.name)
             for t in (v if isinstance(v, (list, tuple)) else [v]):
-                if isinstance(t, Tensor) and t not in self.nodes:
+                if isinstance(t, Tensor) and (t not in self.nodes or
+                                              StorageWeakRef(t.untyped_storage()) in self.const_storages):
                     raise TraceError(f"{func} writes into a tensor the step did not compute (a block's own "
                                      f"tensor of shape {tuple(t.shape)}): state that changes belongs in the "
                                      f"carry")
