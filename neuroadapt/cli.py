@@ -281,7 +281,7 @@ def build_parser() -> argparse.ArgumentParser:
                     help=f"only this kind ({', '.join(registry.KINDS)})")
     ls.set_defaults(func=cmd_list)
 
-    d = sub.add_parser("demo", help="standard MRAC vs optimal control modification on wing rock (about 35 s the first time, 6 s after)",
+    d = sub.add_parser("demo", help="standard MRAC vs optimal control modification on wing rock (about 10 s)",
                        description="Run the built-in demo: wing rock, 7x7 RBF + bias, Gamma = 1e4, standard MRAC "
                                    "against OCM (nu = 0.02) in one batched run; prints RMS error and HF fraction "
                                    "of the control for both and writes the figures.")
