@@ -112,6 +112,29 @@ def test_nan_propagation_follows_torch(tmp_path):
 
 
 @needs_cc
+@needs_cc
+@pytest.mark.parametrize("bounds", ["both", "min", "max"])
+def test_clamp_with_tensor_bounds_rounds_as_torch_including_signed_zeros_and_nan(bounds, tmp_path):
+    """``clamp(x, min=lo, max=hi)`` with tensors: every triple of NaN, -2, -0, +0, 1, inf, and bounds
+    broadcast against ``x``.  The sign of a zero result where two operands tie (-0 against +0) is not
+    compared: torch's own vectorized and scalar loops give different signs there."""
+    v = torch.tensor([float("nan"), -2.0, -0.0, 0.0, 1.0, float("inf")], dtype=torch.float64)
+    x, lo, hi = (g.reshape(-1) for g in torch.meshgrid(v, v, v, indexing="ij"))
+    kw = {"both": lambda a, b: dict(min=a, max=b), "min": lambda a, b: dict(min=a),
+          "max": lambda a, b: dict(max=b)}[bounds]
+    pool = torch.cat([x, torch.zeros(N - x.numel(), dtype=torch.float64)])
+    got = run_c(lambda p, a, b: [p[:x.numel()].clamp(**kw(a, b))], pool, tmp_path, consts=(lo, hi))[:x.numel()]
+    want = x.clamp(**kw(lo, hi))
+    assert torch.equal(got.isnan(), want.isnan())
+    ok = ~want.isnan()
+    assert torch.equal(got[ok], want[ok])
+    tie = (want == 0) & ((x == lo) | (x == hi) | (lo == hi))
+    assert torch.equal(torch.signbit(got[ok & ~tie]), torch.signbit(want[ok & ~tie]))
+    # broadcast: a row of lower bounds, a column of upper ones
+    row, col = X[:4].clone(), X[4:7].reshape(3, 1).abs()
+    check(lambda p, a, b: [p[:12].reshape(3, 4).clamp(**kw(a, b))], PAD, tmp_path, consts=(row, col))
+
+
 def test_an_untranslated_operation_is_named():
     def step(k, k0, pool):
         w, v = torch.linalg.eigh(pool[:4].reshape(2, 2))

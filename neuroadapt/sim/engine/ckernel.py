@@ -299,7 +299,7 @@ _REDUCTIONS = {_aten.sum.dim_IntList, _aten.sum.default, _aten.amax.default, _at
 _OTHER = {_aten.cat.default, _aten.stack.default, _aten.where.self, _aten.index.Tensor, _aten.gather.default,
           _aten.index_select.default, _aten.flip.default,
           _aten.arange.default, _aten.arange.start, _aten.arange.start_step, _aten.mm.default, _aten.bmm.default,
-          _aten.addmm.default, _aten.mv.default, _aten.clamp.default, _aten.clamp_min.default, _aten.clamp_max.default,
+          _aten.addmm.default, _aten.mv.default, _aten.clamp.default, _aten.clamp.Tensor, _aten.clamp_min.default, _aten.clamp_max.default,
           _aten.pow.Tensor_Scalar, _aten.pow.Tensor_Tensor, _aten.pow.Scalar, _aten.where.ScalarSelf,
           _aten.where.ScalarOther, _aten.where.Scalar, operator.getitem}
 
@@ -509,7 +509,7 @@ class _Gen:
             ct = _CTYPES[val.dtype]
             return self.elementwise(out, lambda idx: _pow_scalar(_val(x, idx, out.shape, ct, val.dtype), args[1],
                                                                 val.dtype))
-        if t in (_aten.clamp_min.default, _aten.clamp_max.default, _aten.clamp.default):
+        if t in (_aten.clamp_min.default, _aten.clamp_max.default, _aten.clamp.default, _aten.clamp.Tensor):
             return self.clamp(n, val)
         if t in (_aten.where.self, _aten.where.ScalarSelf, _aten.where.ScalarOther, _aten.where.Scalar):
             c, a, b = (self.ref(x) for x in args)
@@ -587,6 +587,8 @@ class _Gen:
         else:
             lo = n.args[1] if len(n.args) > 1 else n.kwargs.get("min")
             hi = n.args[2] if len(n.args) > 2 else n.kwargs.get("max")
+        if t is _aten.clamp.Tensor:
+            return self.clamp_tensor(n, val, x, lo, hi)
         if isinstance(lo, torch.fx.Node) or isinstance(hi, torch.fx.Node):
             self.fail(n, "clamp bounds that are tensors")
         out = self.fresh(n, val)
@@ -604,6 +606,43 @@ class _Gen:
             return e
 
         # torch: clamp(x, lo, hi) = min(max(x, lo), hi)
+        return self.elementwise(out, expr)
+
+    def clamp_tensor(self, n, val, x, lo, hi):
+        """``clamp(x, min=lo, max=hi)`` with tensor bounds (broadcast), as ATen's kernels round it: a NaN
+        in any operand gives NaN; both bounds: ``m = x < lo ? lo : x``, then ``hi < m ? hi : m``; the
+        lower bound alone ``x < lo ? lo : x``; the upper alone ``x < hi ? x : hi`` (torch's scalar
+        loop; checked against torch on every triple of NaN, -2, ±0, 1 and inf.  The sign of a zero result
+        where two operands tie, -0 against +0, is torch's own layout-dependent choice: its vectorized
+        loop gives the other one)."""
+        L = self.ref(lo) if isinstance(lo, torch.fx.Node) else lo
+        H = self.ref(hi) if isinstance(hi, torch.fx.Node) else hi
+        out = self.fresh(n, val)
+        dt = val.dtype
+        ct = _CTYPES[dt]
+
+        def expr(idx):
+            e = _val(x, idx, out.shape, ct, dt)
+            ops = [e]
+            if L is not None and H is not None:
+                lv, hv = _val(L, idx, out.shape, ct, dt), _val(H, idx, out.shape, ct, dt)
+                m = f"({e} < {lv} ? {lv} : {e})"
+                r = f"({hv} < {m} ? {hv} : {m})"
+                ops += [lv, hv]
+            elif L is not None:
+                lv = _val(L, idx, out.shape, ct, dt)
+                r = f"({e} < {lv} ? {lv} : {e})"
+                ops.append(lv)
+            elif H is not None:
+                hv = _val(H, idx, out.shape, ct, dt)
+                r = f"({e} < {hv} ? {e} : {hv})"
+                ops.append(hv)
+            else:
+                self.fail(n, "clamp without bounds")
+            if dt.is_floating_point:
+                r = f"(({' || '.join(f'isnan({o})' for o in ops)}) ? NAN : {r})"
+            return r
+
         return self.elementwise(out, expr)
 
     def reduction(self, n, val):
