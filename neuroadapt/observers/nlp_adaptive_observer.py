@@ -87,6 +87,8 @@ class NLPAdaptiveObserver(Observer):
             raise ConfigError("observer.law", f"must be 'minmax', 'gradient' or a per-member list of them, got {law!r}")
         self.law = law
         self.register_buffer("_grad_mask", torch.tensor([l == "gradient" for l in laws]))
+        # decided here, not from the mask in the step: a branch on a tensor's value cannot be traced
+        self._all_gradient = all(l == "gradient" for l in laws)
         if curvature is not None and not callable(curvature):
             raise ConfigError("observer.curvature", f"must be callable xi -> (B,) of ±1, got {curvature!r}")
         self.curvature = curvature
@@ -126,7 +128,7 @@ class NLPAdaptiveObserver(Observer):
             (dfxi,) = torch.autograd.grad(fxi_hat.sum(), ph)
         fxi_hat, dfxi = fxi_hat.detach(), dfxi.detach()
         grad_only = self._grad_mask.expand(xi.shape[0]) if self._grad_mask.numel() == 1 else self._grad_mask
-        if bool(grad_only.all()):
+        if self._all_gradient:
             return torch.zeros_like(p_hat), dfxi
         if self.curvature is not None:
             # Lemma 3.1 for f_o(p) = −f(p)ᵀξ with its curvature declared: σ f_o convex <=> σ·c > 0

@@ -12,6 +12,7 @@ import math
 from typing import Sequence
 
 import torch
+from torch.utils._python_dispatch import is_in_torch_dispatch_mode
 
 from .._validate import as_tensor
 from ..errors import ConfigError
@@ -57,7 +58,11 @@ class AnalyticSines(Command):
     def derivatives(self, t: Tensor, order: int) -> Tensor:
         """``[r, ṙ, …, r^{(order)}]`` per channel: ``(1, p, order + 1)``."""
         t = torch.as_tensor(t, dtype=torch.float64) if not torch.is_tensor(t) else t
-        if t.ndim == 0:  # the loop asks for r(t) and the controller for its derivatives at the same instant
+        # the loop asks for r(t) and the controller for its derivatives at the same instant: computed once
+        # when eager; a step being recorded (a dispatch mode active) computes both, the value of t being
+        # the step's input, not a number to compare
+        memo_on = t.ndim == 0 and not is_in_torch_dispatch_mode()
+        if memo_on:
             memo = self._memo
             tv = float(t)
             if memo is not None and memo[0] == tv and memo[1] >= order and memo[2].dtype == t.dtype:
@@ -76,7 +81,7 @@ class AnalyticSines(Command):
             wk = wk * w
             out.append(wk * cyc[k % 4])
         res = torch.stack(out, dim=-1)
-        if t.ndim == 0:
+        if memo_on:
             self._memo = (tv, int(order), res)
         return res
 
