@@ -107,6 +107,25 @@ def test_a_write_into_a_block_s_tensor_is_refused_and_leaves_it_unchanged():
     assert torch.equal(fresh(torch.full((3,), 2.0))[0], torch.full((3,), 2.0))
 
 
+def test_analytic_sines_records_its_derivatives_and_keeps_its_eager_memo():
+    """``AnalyticSines`` compares ``float(t)`` for its memo when eager; while a step is recorded it computes
+    instead, so the recorded graph follows ``t`` (replayed at another instant, it equals the eager call)."""
+    from neuroadapt.reference.analytic import AnalyticSines
+
+    ref = AnalyticSines([1.0, 0.5], [0.5, 1.3], phase=[0.0, 0.3], channels=2)
+
+    def f(t):
+        return (ref(t), ref.derivatives(t, 3))
+
+    gm = record(f, torch.tensor(0.7, dtype=torch.float64))
+    assert ref._memo is None  # nothing memoised while recording
+    t2 = torch.tensor(1.9, dtype=torch.float64)
+    want_r, want_d = f(t2)
+    got_r, got_d = gm(t2)
+    assert torch.equal(got_r, want_r) and torch.equal(got_d, want_d)
+    assert ref._memo is not None and ref._memo[0] == 1.9  # the eager calls used (and set) the memo
+
+
 def _step_of(config, monkeypatch):
     """The shipped config's flat step and its example inputs, as the engine traces them."""
     seen = {}
