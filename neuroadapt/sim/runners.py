@@ -339,20 +339,24 @@ class AutoRunner(Runner):
         self._phase = self.engine = "ckernel"
         self.auto.update(ckernel_s=ck.build_s, ckernel_cache=ck.cached, ckernel_at_step=k, trace_s=trace_s)
 
+    def _ck_usable(self) -> bool:
+        """The C kernel can be built here and has not failed for this run."""
+        return not self._ck_failed and ckernel_available(self.device) is None
+
     def _always_ckernel(self, k: int) -> bool:
         """A threshold of 0 s: any eager time left is worth the C kernel, so a small batch of at least
         :data:`AUTO_EARLY_STEPS` steps builds it before its first step — the same bits whether the
         kernel was built before or not (what the test suite relies on)."""
         return (ckernel_min_remaining_s() <= 0 and self._small and self.n_steps - k >= AUTO_EARLY_STEPS
-                and ckernel_available(self.device) is None)
+                and self._ck_usable())
 
     def _clear(self, k: int) -> bool:
         """After :data:`AUTO_EARLY_STEPS` steps: the eager steps left would clearly take long enough for
         the C kernel (:data:`AUTO_EARLY_FACTOR` times its threshold)."""
-        if self._probe_steps != AUTO_EARLY_STEPS or not self._timed_steps or self._ck_failed:
+        if self._probe_steps != AUTO_EARLY_STEPS or not self._timed_steps:
             return False
         left = self._probe_s / self._timed_steps * (self.n_steps - k)
-        return left >= AUTO_EARLY_FACTOR * ckernel_min_remaining_s() and ckernel_available(self.device) is None
+        return left >= AUTO_EARLY_FACTOR * ckernel_min_remaining_s() and self._ck_usable()
 
     def _decide(self, k: int, carry: Carry) -> None:
         from .engine import compile_available
@@ -361,7 +365,7 @@ class AutoRunner(Runner):
         self.auto["eager_step_s"] = self._step_s
         left = self._step_s * (self.n_steps - k)
         min_s, ck_min = auto_min_remaining_s(), ckernel_min_remaining_s()
-        ck_ok = ckernel_available(self.device) is None and not self._ck_failed
+        ck_ok = self._ck_usable()
         want_ck = ck_ok and left >= ck_min
         want_pkg = (not self._small or not ck_ok) and left >= min_s
         if not (want_ck or want_pkg):
