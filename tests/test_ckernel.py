@@ -138,12 +138,35 @@ def test_clamp_with_tensor_bounds_rounds_as_torch_including_signed_zeros_and_nan
 def test_an_untranslated_operation_is_named():
     def step(k, k0, pool):
         w, v = torch.linalg.eigh(pool[:4].reshape(2, 2))
-        return k + 1, _pack([w])
+        return k + 1, _pack([w, v])
 
     k = torch.zeros((), dtype=torch.long)
     gm = trace(step, k, k.clone(), PAD)
-    with pytest.raises(ckernel.UnsupportedOp, match="eigh"):
+    with pytest.raises(ckernel.UnsupportedOp, match="eigenvectors.*eigh"):
         ckernel.generate(gm, (k, k.clone(), PAD), 1)
+
+
+@needs_cc
+def test_eigenvalues_are_torchs_bit_for_bit(tmp_path):
+    """``eigvalsh`` in the C kernel is LAPACK's ``?syevd`` as torch calls it: the same bits, for a batch of
+    Gram matrices (positive semi-definite, rank-deficient ones among them, as concurrent learning's
+    stack makes them), a non-symmetric matrix (only one triangle is read: ``UPLO`` L and U), a
+    1 x 1 matrix, a strided (transposed) input and float32."""
+    g = torch.Generator().manual_seed(7)
+    x = torch.randn(N, generator=g, dtype=torch.float64)
+
+    def fn(p):
+        Z = p[:60].reshape(2, 5, 6)
+        G = Z.transpose(1, 2) @ Z  # (2, 6, 6), rank 5
+        Gs = G.unsqueeze(1) - (p[60:66].reshape(6, 1) * p[66:72]).reshape(1, 1, 6, 6) * torch.arange(3.0).reshape(1, 3, 1, 1)
+        M = p[72:88].reshape(4, 4)
+        return [torch.linalg.eigvalsh(G), torch.linalg.eigvalsh(Gs), torch.linalg.eigvalsh(M),
+                torch.linalg.eigvalsh(M, UPLO="U"), torch.linalg.eigvalsh(M.T), torch.linalg.eigvalsh(p[:1].reshape(1, 1)),
+                torch.linalg.eigvalsh(M.float())]
+
+    want = _pack(fn(x))
+    got = run_c(fn, x, tmp_path)
+    assert torch.equal(got, want)
 
 
 @needs_cc

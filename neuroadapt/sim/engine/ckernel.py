@@ -10,7 +10,10 @@ shapes) translated node by node into loops over the node's own shape and strides
 * an elementwise op is one loop nest over its output (inputs broadcast by zero strides);
 * a reduction (``sum``, ``amax``, ``any``, ``all``, ``linalg_vector_norm``, ``argmax``) is a loop nest
   over the kept dimensions around one over the reduced ones, in index order;
-* ``cat``, ``stack``, ``index``, ``gather`` are copies with computed offsets.
+* ``cat``, ``stack``, ``index``, ``gather`` are copies with computed offsets;
+* the eigenvalues of ``torch.linalg.eigvalsh`` (``_linalg_eigh`` whose eigenvectors no node reads) are
+  LAPACK's ``dsyevd``/``ssyevd`` from torch's own CPU library, called per matrix as torch calls it
+  (``jobz = 'N'``, a column-major copy, the workspace torch's query gives): the eager engine's bits.
 
 The chunk's ``while`` loop is a C ``for`` over the steps (:func:`generate`), the buffers of one step
 live in a workspace planned once (a buffer is reused after its last reader), and the source is
@@ -301,7 +304,7 @@ _OTHER = {_aten.cat.default, _aten.stack.default, _aten.where.self, _aten.index.
           _aten.arange.default, _aten.arange.start, _aten.arange.start_step, _aten.mm.default, _aten.bmm.default,
           _aten.addmm.default, _aten.mv.default, _aten.clamp.default, _aten.clamp.Tensor, _aten.clamp_min.default, _aten.clamp_max.default,
           _aten.pow.Tensor_Scalar, _aten.pow.Tensor_Tensor, _aten.pow.Scalar, _aten.where.ScalarSelf,
-          _aten.where.ScalarOther, _aten.where.Scalar, operator.getitem}
+          _aten.where.ScalarOther, _aten.where.Scalar, operator.getitem, _aten._linalg_eigh.default}
 
 
 def _binary_name(target) -> Optional[str]:
@@ -369,6 +372,52 @@ def _extent(v: Tensor) -> int:
     return int(v.storage_offset()) + 1 + sum((s - 1) * st for s, st in zip(v.shape, v.stride()))
 
 
+# ============================================================================ LAPACK
+#: LAPACK routines the kernel may call, in the order :func:`lapack_pointers` hands them to ``na_set_lapack``.
+_LAPACK = (("dsyevd_", torch.float64), ("ssyevd_", torch.float32))
+
+
+def _torch_lapack():
+    """torch's CPU library as a ``ctypes`` handle (the process has it loaded: the same routines torch calls)."""
+    path = os.path.join(os.path.dirname(torch.__file__), "lib", "libtorch_cpu.so")
+    if not os.path.exists(path):
+        raise UnsupportedOp(f"LAPACK: torch's CPU library is not at {path}")
+    return ctypes.CDLL(path)
+
+
+def lapack_pointers() -> List[int]:
+    """Addresses of :data:`_LAPACK`'s routines in torch's CPU library (0 for one it does not export)."""
+    lib = _torch_lapack()
+    out = []
+    for name, _ in _LAPACK:
+        try:
+            out.append(ctypes.cast(getattr(lib, name), ctypes.c_void_p).value or 0)
+        except AttributeError:
+            out.append(0)
+    return out
+
+
+def syevd_workspace(dtype: torch.dtype, n: int) -> Tuple[int, int]:
+    """``(lwork, liwork)`` of ``?syevd`` with ``jobz = 'N'`` for an ``n x n`` matrix: LAPACK's own workspace
+    query, as torch makes it before its calls."""
+    name = {torch.float64: "dsyevd_", torch.float32: "ssyevd_"}.get(dtype)
+    if name is None:
+        raise UnsupportedOp(f"eigenvalues of dtype {dtype}")
+    try:
+        fn = getattr(_torch_lapack(), name)
+    except AttributeError:
+        raise UnsupportedOp(f"LAPACK: torch's CPU library does not export {name}") from None
+    ct = ctypes.c_double if dtype == torch.float64 else ctypes.c_float
+    N, m1, info = ctypes.c_int(n), ctypes.c_int(-1), ctypes.c_int(0)
+    a, w, wq = (ct * max(1, n * n))(), (ct * max(1, n))(), (ct * 1)()
+    iwq = (ctypes.c_int * 1)()
+    fn(b"N", b"L", ctypes.byref(N), a, ctypes.byref(N), w, wq, ctypes.byref(m1), iwq, ctypes.byref(m1),
+       ctypes.byref(info))
+    if info.value != 0:
+        raise UnsupportedOp(f"LAPACK: {name} workspace query failed (info {info.value})")
+    return max(1, int(wq[0])), max(1, int(iwq[0]))
+
+
 # ============================================================================ the generator
 _PRELUDE = r"""
 #include <stdint.h>
@@ -405,6 +454,7 @@ class _Gen:
         self.owned: Dict[torch.fx.Node, Tuple[torch.dtype, int, int]] = {}  # owner -> (dtype, off, n)
         self.last_use: Dict[torch.fx.Node, int] = {}
         self.inputs: List[torch.fx.Node] = []
+        self.lapack: set = set()  # the LAPACK routines the kernel calls (dtypes of ?syevd)
 
     # ---------------------------------------------------------------- helpers
     def fail(self, n, why: str):
@@ -483,6 +533,8 @@ class _Gen:
                             for v in val]
             self.storage_of[n] = self.storage_of[args[0]]
             return
+        if t is _aten._linalg_eigh.default:
+            return self.eigvalsh(n, val)
         if not isinstance(val, torch.Tensor):
             self.fail(n, "an operation without one tensor result")
         if t in _FILLS:
@@ -836,6 +888,43 @@ class _Gen:
         _close(lines, depth)
         self.emit(lines)
 
+    def eigvalsh(self, n, val):
+        """``_linalg_eigh(A, UPLO)`` read for its eigenvalues only: per matrix, a column-major copy and
+        LAPACK ``?syevd`` with ``jobz = 'N'`` — what ``torch.linalg.eigvalsh`` runs eagerly (the graph's
+        ``compute_v`` is the recording's, made under a dispatch mode; its eigenvectors are unread).  A
+        failure to converge sets the error flag 2 (:class:`CKernel` raises ``LinAlgError``)."""
+        if any(u.target is not operator.getitem or u.args[1] != 0 for u in n.users):
+            self.fail(n, "eigenvectors (only the eigenvalues of eigvalsh are translated)")
+        A = self.ref(n.args[0])
+        uplo = n.args[1] if len(n.args) > 1 else n.kwargs.get("UPLO", "L")
+        if uplo not in ("L", "U"):
+            self.fail(n, f"UPLO {uplo!r}")
+        w_val = val[0]
+        dt = w_val.dtype
+        if A.dtype != dt or dt not in (torch.float64, torch.float32):
+            self.fail(n, f"eigenvalues of dtype {A.dtype}")
+        m = int(A.shape[-1])
+        lwork, liwork = syevd_workspace(dt, m)
+        self.lapack.add(dt)
+        w = self.fresh(n, w_val)
+        self.refs[n] = [w, None]
+        ct = _CTYPES[dt]
+        lead = tuple(A.shape[:-2])
+        lines, idx = _loops(lead, "b")
+        depth = _nloops(lines)
+        pad = "  " * depth
+        # the matrix indices: size-1 dims of A are skipped by _Ref.at, so give them literal zeros
+        ri, ci = ("r" if m > 1 else "0"), ("c" if m > 1 else "0")
+        lines += [pad + f"{ct} a[{m * m}], ev[{m}], wk[{lwork}]; int iw[{liwork}];",
+                  pad + f"int nn = {m}, lw = {lwork}, liw = {liwork}, info = 0;",
+                  pad + f"for (int64_t r = 0; r < {m}; ++r) for (int64_t c = 0; c < {m}; ++c) "
+                        f"a[r + c * {m}] = {A.at(list(idx) + [ri, ci])};",
+                  pad + f'na_syevd_{_SHORT[dt]}("N", "{uplo}", &nn, a, &nn, ev, wk, &lw, iw, &liw, &info);',
+                  pad + "if (info != 0) *err = 2;",
+                  pad + f"for (int64_t r = 0; r < {m}; ++r) {w.at(list(idx) + [ri])} = ev[r];"]
+        _close(lines, depth)
+        self.emit(lines)
+
     def arange(self, n, val):
         t = n.target
         a = n.args
@@ -1051,7 +1140,7 @@ def generate(gm: torch.fx.GraphModule, args: Sequence[Tensor], n_carry: int) -> 
         parts += [f"static void {name}(void** inputs, void** work, {k_dt}* K0, {k_dt}* K1, int64_t* err) {{",
                   *decl, *ws, *(ln for blk in body[i:i + PART_BLOCKS] for ln in blk), "}", ""]
         calls.append(f"    {name}(inputs, work, K0, K1, err);")
-    src = [_PRELUDE,
+    src = [_PRELUDE, *_lapack_decls(g.lapack),
            f"/* neuroadapt C kernel v{CKERNEL_VERSION}: {len(list(gm.graph.nodes))} graph nodes, "
            f"{n_carry} carried pools */",
            *parts,
@@ -1068,6 +1157,24 @@ def generate(gm: torch.fx.GraphModule, args: Sequence[Tensor], n_carry: int) -> 
            "  return k_stop;",
            "}"]
     return "\n".join(src), {dt: n for dt, n in sizes.items()}
+
+
+def _lapack_decls(dtypes) -> List[str]:
+    """The LAPACK routines a kernel calls, as pointers set by ``na_set_lapack(fns)`` (fns in the order of
+    :data:`_LAPACK`) when the library is loaded; nothing for a kernel that calls none."""
+    if not dtypes:
+        return []
+    ptrs = lapack_pointers()
+    lines = []
+    for (name, dt), p in zip(_LAPACK, ptrs):
+        if dt in dtypes and not p:
+            raise UnsupportedOp(f"LAPACK: torch's CPU library does not export {name}")
+        ct = _CTYPES[dt]
+        lines.append(f"typedef void (*na_syevd_{_SHORT[dt]}_t)(const char*, const char*, const int*, {ct}*, "
+                     f"const int*, {ct}*, {ct}*, const int*, int*, const int*, int*);")
+        lines.append(f"static na_syevd_{_SHORT[dt]}_t na_syevd_{_SHORT[dt]} = 0;")
+    sets = [f"  na_syevd_{_SHORT[dt]} = (na_syevd_{_SHORT[dt]}_t)fns[{i}];" for i, (_, dt) in enumerate(_LAPACK)]
+    return [*lines, "void na_set_lapack(void** fns) {", *sets, "}"]
 
 
 # ============================================================================ build and run
@@ -1123,6 +1230,10 @@ class CKernel:
         self.work = [torch.zeros(max(1, n), dtype=dt) for dt, n in order]
         self._wptr = (ctypes.c_void_p * max(1, len(self.work)))(*[w.data_ptr() for w in self.work])
         self._err = ctypes.c_int64(0)
+        if hasattr(self.lib, "na_set_lapack"):
+            fns = lapack_pointers()
+            self._fns = (ctypes.c_void_p * len(fns))(*fns)
+            self.lib.na_set_lapack(self._fns)
 
     def __call__(self, k0: int, k1: int, carry: Sequence[Tensor], consts: Sequence[Tensor]) -> List[Tensor]:
         out = [c.contiguous().clone() for c in carry]
@@ -1130,6 +1241,8 @@ class CKernel:
         ptrs = (ctypes.c_void_p * max(1, len(ins)))(*[t.data_ptr() for t in ins])
         self._err.value = 0
         reached = self.fn(int(k0), int(k1), ptrs, self._wptr, ctypes.byref(self._err))
+        if self._err.value == 2:
+            raise torch.linalg.LinAlgError(f"linalg.eigh: the algorithm failed to converge (C kernel, step {reached})")
         if self._err.value:
             raise IndexError(f"C kernel: an index out of range at step {reached}")
         return out
