@@ -147,6 +147,32 @@ def test_an_untranslated_operation_is_named():
 
 
 @needs_cc
+def test_writes_into_the_steps_own_buffer_follow_program_order(tmp_path):
+    """``dx[:, j] = v`` (``copy_`` into a buffer the step made): broadcast, cast, readers before the
+    write see the old values and readers after it the new ones; a write into an input is refused."""
+    def fn(p):
+        x = p[:12].reshape(3, 4)
+        dx = torch.zeros_like(x)
+        before = dx[:, 1] + 1.0
+        dx[:, 1] = x[:, 2]
+        dx[:, 3] = x[0, 0]  # broadcast from one element
+        dx[2] = torch.tensor([1, 2, 3, 4])  # int64 into float64
+        after = dx[:, 1] * 2.0
+        return [dx, before, after]
+
+    check(fn, PAD, tmp_path)
+
+    def writes_input(k, k0, pool):
+        pool[:2].copy_(pool[2:4])
+        return k + 1, pool * 1.0
+
+    k = torch.zeros((), dtype=torch.long)
+    gm = trace(writes_input, k, k.clone(), PAD.clone())
+    with pytest.raises(ckernel.UnsupportedOp, match="a write into an input"):
+        ckernel.generate(gm, (k, k.clone(), PAD.clone()), 1)
+
+
+@needs_cc
 def test_eigenvalues_are_torchs_bit_for_bit(tmp_path):
     """``eigvalsh`` in the C kernel is LAPACK's ``?syevd`` as torch calls it: the same bits, for a batch of
     Gram matrices (positive semi-definite, rank-deficient ones among them, as concurrent learning's

@@ -10,7 +10,8 @@ shapes) translated node by node into loops over the node's own shape and strides
 * an elementwise op is one loop nest over its output (inputs broadcast by zero strides);
 * a reduction (``sum``, ``amax``, ``any``, ``all``, ``linalg_vector_norm``, ``argmax``) is a loop nest
   over the kept dimensions around one over the reduced ones, in index order;
-* ``cat``, ``stack``, ``index``, ``gather`` are copies with computed offsets;
+* ``cat``, ``stack``, ``index``, ``gather`` are copies with computed offsets, ``copy_`` into a buffer of
+  the step's own (``dx[:, j] = v``) a copy in place;
 * the eigenvalues of ``torch.linalg.eigvalsh`` (``_linalg_eigh`` whose eigenvectors no node reads) are
   LAPACK's ``dsyevd``/``ssyevd`` from torch's own CPU library, called per matrix as torch calls it
   (``jobz = 'N'``, a column-major copy, the workspace torch's query gives): the eager engine's bits.
@@ -305,6 +306,8 @@ _OTHER = {_aten.cat.default, _aten.stack.default, _aten.where.self, _aten.index.
           _aten.addmm.default, _aten.mv.default, _aten.clamp.default, _aten.clamp.Tensor, _aten.clamp_min.default, _aten.clamp_max.default,
           _aten.pow.Tensor_Scalar, _aten.pow.Tensor_Tensor, _aten.pow.Scalar, _aten.where.ScalarSelf,
           _aten.where.ScalarOther, _aten.where.Scalar, operator.getitem, _aten._linalg_eigh.default}
+#: In-place writes translated (into a buffer the step made: :meth:`_Gen.copy_into`).
+_IN_PLACE = {_aten.copy_.default, _aten.fill_.Tensor, _aten.fill_.Scalar}
 
 
 def _binary_name(target) -> Optional[str]:
@@ -318,7 +321,7 @@ def supported(target) -> bool:
     """Whether the C kernel translates the graph operation ``target``."""
     if target in _VIEWS or target in _LIST_VIEWS or target in _FILLS or target in _COPIES or target in _REDUCTIONS:
         return True
-    if target in _ELEMENTWISE_1 or target in _OTHER:
+    if target in _ELEMENTWISE_1 or target in _OTHER or target in _IN_PLACE:
         return True
     return hasattr(target, "_schema") and _binary_name(target) is not None and not target._schema.is_mutable
 
@@ -458,7 +461,10 @@ class _Gen:
 
     # ---------------------------------------------------------------- helpers
     def fail(self, n, why: str):
-        raise UnsupportedOp(f"{why} ({n.target} at node {n.name})")
+        from .tracer import where_text
+
+        where = where_text(n.meta.get("where"))
+        raise UnsupportedOp(f"{why} ({n.target} at node {n.name}" + (f", {where})" if where else ")"))
 
     def ref(self, a):
         if isinstance(a, torch.fx.Node):
@@ -519,6 +525,8 @@ class _Gen:
                 self.storage_of[n] = self.storage_of[src]
                 return
             self.fail(n, "getitem of a non-list")
+        if t in _IN_PLACE:
+            return self.copy_into(n)
         if isinstance(t, torch._ops.OpOverload) and t._schema.is_mutable:
             self.fail(n, "in-place operation")
         if t in _VIEWS:
@@ -596,6 +604,25 @@ class _Gen:
         if name is not None:
             return self.binary(n, val, name)
         self.fail(n, "operation not translated to C")
+
+    def copy_into(self, n):
+        """``dst.copy_(src)`` / ``dst.fill_(v)`` (``dst[:, j] = v`` in a block): the value broadcast and
+        cast into ``dst``'s elements in place, where ``dst`` views a buffer the step made (a write into
+        an input or a constant is refused).  Nodes run in graph order, so readers before it see the old
+        values and readers after it the new ones, as eagerly."""
+        dst_node, src_node = n.args[0], n.args[1]
+        root = self.storage_of.get(dst_node)
+        if root is None or root not in self.owned:
+            self.fail(n, "a write into an input or a constant")
+        dst = self.ref(dst_node)
+        self.refs[n] = dst
+        self.storage_of[n] = root
+        if not isinstance(src_node, torch.fx.Node):  # fill_.Scalar
+            return self.elementwise(dst, lambda idx: _literal(src_node, dst.dtype))
+        src = self.ref(src_node)
+        if _aliases(self._meta(src_node), self._meta(dst_node)):
+            self.fail(n, "a copy within one buffer")
+        return self.elementwise(dst, lambda idx: self._cast(src, idx, dst))
 
     def _cast(self, src: _Ref, idx, out: _Ref) -> str:
         return _conv(src.at(idx, out.shape), src.dtype, out.dtype)

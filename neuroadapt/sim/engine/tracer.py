@@ -19,7 +19,10 @@ What it records is what ``make_fx`` records at this level:
 - a decomposition (``decompositions[op]``) is called in place of ``op`` and its own calls are
   recorded (``NotImplemented``: ``op`` itself);
 - an op with several outputs gets one ``getitem`` node per output;
-- an in-place op's node stands for the tensor it returns from then on.
+- an in-place op's node stands for the tensor it returns from then on;
+- each node's ``meta["where"]`` is the line of the block's code that made the call (the innermost
+  frame outside torch and the engine: ``(file, line, "Block.method")``), for a translator that
+  cannot take the node to name it.
 
 A value read back into Python from a tensor that depends on the inputs (``.item()``, ``bool(t)``,
 ``float(t)``: an op tagged ``data_dependent_output``) cannot be recorded: it would freeze one step's
@@ -31,6 +34,8 @@ from __future__ import annotations
 
 import inspect
 import operator
+import os
+import sys
 from typing import Callable, Dict, Mapping, Optional
 
 import torch
@@ -42,6 +47,37 @@ from torch.utils.weak import WeakTensorKeyDictionary
 Tensor = torch.Tensor
 
 _aten = torch.ops.aten
+
+
+_TORCH_DIR = os.path.dirname(torch.__file__)
+_SIM_DIR = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))  # neuroadapt/sim
+
+
+def _caller():
+    """``(file, line, "Owner.function")`` of the innermost frame outside torch and ``neuroadapt.sim``
+    (the block's line that made the op being recorded), or ``None``."""
+    f = sys._getframe(2)
+    while f is not None:
+        path = f.f_code.co_filename
+        if not path.startswith(_TORCH_DIR) and not path.startswith(_SIM_DIR) and "importlib" not in path:
+            owner = f.f_locals.get("self")
+            name = f"{type(owner).__name__}.{f.f_code.co_name}" if owner is not None else f.f_code.co_name
+            return path, f.f_lineno, name
+        f = f.f_back
+    return None
+
+
+def where_text(where) -> str:
+    """``"in Block.method, file:line: source"`` of a node's ``meta["where"]`` (``""`` for ``None``)."""
+    if not where:
+        return ""
+    import linecache
+
+    path, line, name = where
+    rel = os.path.relpath(path)
+    short = rel if not rel.startswith("..") else path
+    src = (linecache.getline(path, line) or "").strip()
+    return f"in {name}, {short}:{line}" + (f": {src[:120]}" if src else "")
 
 
 class TraceError(RuntimeError):
@@ -132,6 +168,7 @@ class _Recorder(TorchDispatchMode):
         node = self.graph.create_node("call_function", func, tree_map(self.arg, tuple(args)),
                                       tree_map(self.arg, dict(kwargs)),
                                       name=self.graph._target_to_str(func.overloadpacket.__name__))
+        node.meta["where"] = _caller()
         if isinstance(out, Tensor):
             self.track(out, node)
         elif isinstance(out, (tuple, list)):
