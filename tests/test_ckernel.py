@@ -16,6 +16,7 @@ from neuroadapt.sim.engine.graph import trace
 
 from test_engine import GAMMAS, RUN, X0, assert_same_run, small_loop
 
+_aten = torch.ops.aten
 needs_cc = pytest.mark.skipif(ckernel.compiler() is None, reason="no C compiler")
 
 N = 256  # the carried pool of the op tests
@@ -63,7 +64,7 @@ PAD = torch.cat([X, torch.zeros(N - X.numel(), dtype=torch.float64)])
                                           p[:6].reshape(2, 3).expand(2, 2, 3).permute(2, 0, 1) - 1.5]),
     ("unary", lambda p: [p[:12].abs(), torch.sin(p[:12]), torch.cos(p[:12]), torch.exp(p[:6]), torch.tanh(p[:12]),
                          torch.sqrt(p[:12].abs()), -p[:12], torch.sigmoid(p[:12]), torch.round(p[:12] * 2),
-                         torch.log(p[:12].abs() + 1), torch.reciprocal(p[:5] + 10), torch.sign(p[:12])]),
+                         torch.log(p[:12].abs() + 1), torch.reciprocal(p[:5] + 10), torch.sign(p[:12]), torch.sgn(p[:12])]),
     ("rsub, flip, expm1", lambda p: [1.5 - p[:12], torch.rsub(p[:12], 2.0, alpha=3.0), torch.flip(p[:12].reshape(3, 4), [0]),
                                      torch.flip(p[:12].reshape(3, 4), [-1, 0]), torch.expm1(p[:12] * 1e-3),
                                      torch.log1p(p[:12].abs() * 1e-3)]),
@@ -87,6 +88,9 @@ PAD = torch.cat([X, torch.zeros(N - X.numel(), dtype=torch.float64)])
                                         p[:6].reshape(2, 3) @ p[:12].reshape(3, 4),
                                         p[:40].reshape(2, 20) @ p[:40].reshape(20, 2),
                                         torch.bmm(p[:12].reshape(2, 2, 3), p[:12].reshape(2, 3, 2))]),
+    ("view backward", lambda p: [_aten.select_backward(p[:4], [3, 4], 0, 1), _aten.select_backward(p[:3], [3, 4], 1, -1),
+                                 _aten.slice_backward(p[:6].reshape(3, 2), [3, 5], 1, 1, 5, 2),
+                                 _aten.slice_backward(p[:8].reshape(2, 4), [3, 4], 0, -2, 9223372036854775807, 1)]),
     ("indexing", lambda p: [p[:12].reshape(3, 4)[torch.tensor([2, 0, -1])],
                             p[:12].reshape(3, 4)[torch.tensor([1, 2]), torch.tensor([3, 0])],
                             torch.gather(p[:12].reshape(3, 4), 1, torch.tensor([[0, 3], [1, 1], [2, 0]])),
@@ -108,7 +112,7 @@ def test_nan_propagation_follows_torch(tmp_path):
     x = PAD.clone()
     x[2] = float("nan")
     check(lambda p: [torch.maximum(p[:6], p[6:12]), p[:12].reshape(3, 4).amax(1), p[:6].clamp(-1, 1),
-                     torch.argmax(p[:12].reshape(3, 4), dim=1), torch.sign(p[:6])], x, tmp_path)
+                     torch.argmax(p[:12].reshape(3, 4), dim=1), torch.sign(p[:6]), torch.sgn(p[:6])], x, tmp_path)
 
 
 @needs_cc

@@ -235,6 +235,7 @@ _ELEMENTWISE_1 = {
     _aten.ceil.default: lambda x, dt: f"{_f(dt, 'ceil')}({x})" if dt.is_floating_point else f"({x})",
     _aten.trunc.default: lambda x, dt: f"{_f(dt, 'trunc')}({x})" if dt.is_floating_point else f"({x})",
     _aten.sign.default: lambda x, dt: f"(({x} > 0) - ({x} < 0))",  # NaN -> 0, as torch 2.13 on CPU
+    _aten.sgn.default: lambda x, dt: f"(({x} > 0) - ({x} < 0))",  # sign for real dtypes (|x|'s derivative)
     _aten.bitwise_not.default: lambda x, dt: f"(!{x})" if dt == torch.bool else f"(~{x})",
     _aten.logical_not.default: lambda x, dt: f"(!{x})",
     _aten.isnan.default: lambda x, dt: f"isnan({x})" if dt.is_floating_point else "0",
@@ -305,7 +306,8 @@ _OTHER = {_aten.cat.default, _aten.stack.default, _aten.where.self, _aten.index.
           _aten.arange.default, _aten.arange.start, _aten.arange.start_step, _aten.mm.default, _aten.bmm.default,
           _aten.addmm.default, _aten.mv.default, _aten.clamp.default, _aten.clamp.Tensor, _aten.clamp_min.default, _aten.clamp_max.default,
           _aten.pow.Tensor_Scalar, _aten.pow.Tensor_Tensor, _aten.pow.Scalar, _aten.where.ScalarSelf,
-          _aten.where.ScalarOther, _aten.where.Scalar, operator.getitem, _aten._linalg_eigh.default}
+          _aten.where.ScalarOther, _aten.where.Scalar, operator.getitem, _aten._linalg_eigh.default,
+          _aten.select_backward.default, _aten.slice_backward.default}
 #: In-place writes translated (into a buffer the step made: :meth:`_Gen.copy_into`).
 _IN_PLACE = {_aten.copy_.default, _aten.fill_.Tensor, _aten.fill_.Scalar}
 
@@ -598,6 +600,8 @@ class _Gen:
                                                            for d, i in enumerate(idx)]))
         if t in (_aten.arange.default, _aten.arange.start, _aten.arange.start_step):
             return self.arange(n, val)
+        if t in (_aten.select_backward.default, _aten.slice_backward.default):
+            return self.view_backward(n, val)
         if t in (_aten.mm.default, _aten.bmm.default, _aten.mv.default, _aten.addmm.default):
             return self.matmul(n, val)
         name = _binary_name(t) if hasattr(t, "_schema") else None
@@ -951,6 +955,35 @@ class _Gen:
                   pad + f"for (int64_t r = 0; r < {m}; ++r) {w.at(list(idx) + [ri])} = ev[r];"]
         _close(lines, depth)
         self.emit(lines)
+
+    def view_backward(self, n, val):
+        """``select_backward(g, sizes, dim, index)`` / ``slice_backward(g, sizes, dim, start, end, step)``
+        (autograd inside a block's step): zeros of ``sizes`` with ``g`` where the view took its elements."""
+        g = self.ref(n.args[0])
+        sizes = list(n.args[1])
+        dim = n.args[2] % len(sizes)
+        size = sizes[dim]
+        out = self.fresh(n, val)
+        ct = out.ctype
+        if n.target is _aten.select_backward.default:
+            index = n.args[3] % size
+
+            def expr(idx):
+                gi = [v for d, v in enumerate(idx) if d != dim]
+                return f"({idx[dim]} == {index} ? {g.at(gi)} : ({ct})0)"
+        else:
+            start, end, step = (list(n.args[3:6]) + [None, None, 1])[:3]
+            start = 0 if start is None else (start + size if start < 0 else start)
+            end = size if end is None else (end + size if end < 0 else end)
+            start, end = min(max(start, 0), size), min(max(end, 0), size)
+
+            def expr(idx):
+                i = idx[dim]
+                gi = list(idx)
+                gi[dim] = f"(({i} - {start}) / {step})"
+                return (f"(({i} >= {start} && {i} < {end} && ({i} - {start}) % {step} == 0) ? "
+                        f"{g.at(gi)} : ({ct})0)")
+        return self.elementwise(out, expr)
 
     def arange(self, n, val):
         t = n.target
