@@ -146,7 +146,8 @@ def test_an_untranslated_operation_is_named():
 
     k = torch.zeros((), dtype=torch.long)
     gm = trace(step, k, k.clone(), PAD)
-    with pytest.raises(ckernel.UnsupportedOp, match="eigenvectors.*eigh"):
+    # named with the block line that made it
+    with pytest.raises(ckernel.UnsupportedOp, match=r"eigenvectors.*eigh.*in step, \S*test_ckernel.py:\d+: w, v = torch"):
         ckernel.generate(gm, (k, k.clone(), PAD), 1)
 
 

@@ -21,8 +21,8 @@ What it records is what ``make_fx`` records at this level:
 - an op with several outputs gets one ``getitem`` node per output;
 - an in-place op's node stands for the tensor it returns from then on;
 - each node's ``meta["where"]`` is the line of the block's code that made the call (the innermost
-  frame outside torch and the engine: ``(file, line, "Block.method")``), for a translator that
-  cannot take the node to name it.
+  frame outside torch: ``(file, line, "Block.method")``; ``None`` for the engine's own ops), for a
+  translator that cannot take the node to name it.
 
 A value read back into Python from a tensor that depends on the inputs (``.item()``, ``bool(t)``,
 ``float(t)``: an op tagged ``data_dependent_output``) cannot be recorded: it would freeze one step's
@@ -54,17 +54,16 @@ _SIM_DIR = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))  # neuroa
 
 
 def _caller():
-    """``(file, line, "Owner.function")`` of the innermost frame outside torch and ``neuroadapt.sim``
-    (the block's line that made the op being recorded), or ``None``."""
+    """``(file, line, "Owner.function")`` of the innermost frame outside torch — the block's line that made
+    the op being recorded — or ``None`` where that frame is the engine's own (``neuroadapt.sim``)."""
     f = sys._getframe(2)
-    while f is not None:
-        path = f.f_code.co_filename
-        if not path.startswith(_TORCH_DIR) and not path.startswith(_SIM_DIR) and "importlib" not in path:
-            owner = f.f_locals.get("self")
-            name = f"{type(owner).__name__}.{f.f_code.co_name}" if owner is not None else f.f_code.co_name
-            return path, f.f_lineno, name
+    while f is not None and f.f_code.co_filename.startswith(_TORCH_DIR):
         f = f.f_back
-    return None
+    if f is None or f.f_code.co_filename.startswith(_SIM_DIR):
+        return None
+    owner = f.f_locals.get("self")
+    name = f"{type(owner).__name__}.{f.f_code.co_name}" if owner is not None else f.f_code.co_name
+    return f.f_code.co_filename, f.f_lineno, name
 
 
 def where_text(where) -> str:
