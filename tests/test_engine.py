@@ -523,3 +523,14 @@ def test_background_compile_niceness_reads_the_environment(monkeypatch):
     for v, want in (("19", 19), ("0", 0), ("40", 19), ("-3", 0), ("x", DEFAULT_NICE), (" ", DEFAULT_NICE)):
         monkeypatch.setenv("NEUROADAPT_COMPILE_NICE", v)
         assert compile_niceness() == want, v
+
+
+def test_a_failed_background_compile_is_reported_by_its_error_line_not_its_last_hint():
+    from neuroadapt.sim.engine.compiled import error_line
+    log = ["Traceback (most recent call last):", '  File "x.py", line 3, in <module>', "    f()",
+           "torch._dynamo.exc.Unsupported: data dependent operator: aten._local_scalar_dense.default",
+           "", "from user code:", '   File "blocks.py", line 72, in f', "",
+           "Use tlparse to see full graph. (https://github.com/pytorch/tlparse?tab=readme-ov-file#tlparse)"]
+    assert error_line(log) == "torch._dynamo.exc.Unsupported: data dependent operator: aten._local_scalar_dense.default"
+    assert error_line(["RuntimeError: first", "ValueError: second", "a hint"]) == "ValueError: second"
+    assert error_line(["killed", ""]) == "killed" and error_line([" ", ""]) is None

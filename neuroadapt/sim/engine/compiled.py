@@ -5,9 +5,10 @@ from __future__ import annotations
 
 import hashlib
 import os
+import re
 import time as _time
 import warnings
-from typing import Callable, Dict, Optional, Tuple
+from typing import Callable, Dict, Optional, Sequence, Tuple
 
 import torch
 
@@ -352,6 +353,20 @@ def compile_package(gm: torch.fx.GraphModule, n_carry: int, args: tuple, configs
     return path
 
 
+_EXC_LINE = re.compile(r"^[A-Za-z_][\w.]*(Error|Exception|Unsupported|Interrupt|Exit)\w*: \S")
+
+
+def error_line(lines: Sequence[str]) -> Optional[str]:
+    """The line of a failed process's log that says what failed: the last ``SomeError: message`` line
+    (torch's errors end with hints such as "Use tlparse to see full graph", which say nothing of the
+    cause), else the last line; at most 300 characters, ``None`` for an empty log."""
+    lines = [ln.strip() for ln in lines if ln.strip()]
+    for ln in reversed(lines):
+        if _EXC_LINE.match(ln):
+            return ln[:300]
+    return lines[-1][:300] if lines else None
+
+
 class BackgroundCompile:
     """:func:`compile_package` in a separate Python process, so that the run goes on meanwhile.
 
@@ -422,7 +437,7 @@ class BackgroundCompile:
                     lines = [ln.strip() for ln in fh if ln.strip()]
             except OSError:
                 lines = []
-            self.error = lines[-1][:300] if lines else f"the compile process exited with status {rc}"
+            self.error = error_line(lines) or f"the compile process exited with status {rc}"
         self._cleanup()
         return ok
 
