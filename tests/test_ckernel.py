@@ -178,6 +178,29 @@ def test_writes_into_the_steps_own_buffer_follow_program_order(tmp_path):
 
 
 @needs_cc
+def test_linear_solves_are_torchs_bit_for_bit(tmp_path):
+    """``torch.linalg.solve`` in the C kernel is LAPACK's ``?getrf`` + ``?getrs`` as torch calls them: the
+    same bits for a matrix right-hand side, a vector one, a batch, a batch broadcast against one
+    matrix, a strided (transposed) matrix, 1 x 1 and float32; a singular matrix raises as torch does."""
+    g = torch.Generator().manual_seed(11)
+    x = torch.randn(N, generator=g, dtype=torch.float64)
+
+    def fn(p):
+        A = p[:16].reshape(4, 4) + 4 * torch.eye(4, dtype=torch.float64)
+        Ab = p[16:52].reshape(4, 3, 3)
+        return [torch.linalg.solve(A, p[52:60].reshape(4, 2)), torch.linalg.solve(A, p[60:64]),
+                torch.linalg.solve(Ab, p[64:76].reshape(4, 3)), torch.linalg.solve(Ab[0], p[76:88].reshape(4, 3, 1)),
+                torch.linalg.solve(A.T, p[88:92]), torch.linalg.solve(p[92:93].reshape(1, 1), p[93:95].reshape(1, 2)),
+                torch.linalg.solve(A.float(), p[60:64].float())]
+
+    want = _pack(fn(x))
+    got = run_c(fn, x, tmp_path)
+    assert torch.equal(got, want)
+    with pytest.raises(torch.linalg.LinAlgError, match="singular"):
+        run_c(lambda p: [torch.linalg.solve(p[:4].reshape(2, 2) * 0, p[4:6])], x, tmp_path)
+
+
+@needs_cc
 def test_eigenvalues_are_torchs_bit_for_bit(tmp_path):
     """``eigvalsh`` in the C kernel is LAPACK's ``?syevd`` as torch calls it: the same bits, for a batch of
     Gram matrices (positive semi-definite, rank-deficient ones among them, as concurrent learning's

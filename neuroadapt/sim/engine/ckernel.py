@@ -14,7 +14,8 @@ shapes) translated node by node into loops over the node's own shape and strides
   the step's own (``dx[:, j] = v``) a copy in place;
 * the eigenvalues of ``torch.linalg.eigvalsh`` (``_linalg_eigh`` whose eigenvectors no node reads) are
   LAPACK's ``dsyevd``/``ssyevd`` from torch's own CPU library, called per matrix as torch calls it
-  (``jobz = 'N'``, a column-major copy, the workspace torch's query gives): the eager engine's bits.
+  (``jobz = 'N'``, a column-major copy, the workspace torch's query gives): the eager engine's bits;
+  ``torch.linalg.solve`` likewise ``?getrf`` + ``?getrs`` on column-major copies.
 
 The chunk's ``while`` loop is a C ``for`` over the steps (:func:`generate`), the buffers of one step
 live in a workspace planned once (a buffer is reused after its last reader), and the source is
@@ -306,7 +307,8 @@ _OTHER = {_aten.cat.default, _aten.stack.default, _aten.where.self, _aten.index.
           _aten.arange.default, _aten.arange.start, _aten.arange.start_step, _aten.mm.default, _aten.bmm.default,
           _aten.addmm.default, _aten.mv.default, _aten.clamp.default, _aten.clamp.Tensor, _aten.clamp_min.default, _aten.clamp_max.default,
           _aten.pow.Tensor_Scalar, _aten.pow.Tensor_Tensor, _aten.pow.Scalar, _aten.where.ScalarSelf,
-          _aten.where.ScalarOther, _aten.where.Scalar, operator.getitem, _aten._linalg_eigh.default,
+          _aten.where.ScalarOther, _aten.where.Scalar, operator.getitem, _aten._linalg_eigh.default, _aten._linalg_solve_ex.default,
+          _aten._linalg_check_errors.default,
           _aten.select_backward.default, _aten.slice_backward.default}
 #: In-place writes translated (into a buffer the step made: :meth:`_Gen.copy_into`).
 _IN_PLACE = {_aten.copy_.default, _aten.fill_.Tensor, _aten.fill_.Scalar}
@@ -378,8 +380,19 @@ def _extent(v: Tensor) -> int:
 
 
 # ============================================================================ LAPACK
-#: LAPACK routines the kernel may call, in the order :func:`lapack_pointers` hands them to ``na_set_lapack``.
-_LAPACK = (("dsyevd_", torch.float64), ("ssyevd_", torch.float32))
+#: LAPACK routines the kernel may call ``(routine, dtype)``, in the order :func:`lapack_pointers` hands
+#: them to ``na_set_lapack``; the C name is ``na_<routine>_<dtype>`` (``na_syevd_f64``).
+_LAPACK = tuple((r, dt) for r in ("syevd", "getrf", "getrs") for dt in (torch.float64, torch.float32))
+#: Their C signatures (``{t}``: the element type), as torch declares them.
+_LAPACK_SIG = {
+    "syevd": "const char*, const char*, const int*, {t}*, const int*, {t}*, {t}*, const int*, int*, const int*, int*",
+    "getrf": "const int*, const int*, {t}*, const int*, int*, int*",
+    "getrs": "const char*, const int*, const int*, const {t}*, const int*, const int*, {t}*, const int*, int*",
+}
+
+
+def _symbol(routine: str, dtype: torch.dtype) -> str:
+    return ("d" if dtype == torch.float64 else "s") + routine + "_"
 
 
 def _torch_lapack():
@@ -394,9 +407,9 @@ def lapack_pointers() -> List[int]:
     """Addresses of :data:`_LAPACK`'s routines in torch's CPU library (0 for one it does not export)."""
     lib = _torch_lapack()
     out = []
-    for name, _ in _LAPACK:
+    for routine, dt in _LAPACK:
         try:
-            out.append(ctypes.cast(getattr(lib, name), ctypes.c_void_p).value or 0)
+            out.append(ctypes.cast(getattr(lib, _symbol(routine, dt)), ctypes.c_void_p).value or 0)
         except AttributeError:
             out.append(0)
     return out
@@ -459,7 +472,7 @@ class _Gen:
         self.owned: Dict[torch.fx.Node, Tuple[torch.dtype, int, int]] = {}  # owner -> (dtype, off, n)
         self.last_use: Dict[torch.fx.Node, int] = {}
         self.inputs: List[torch.fx.Node] = []
-        self.lapack: set = set()  # the LAPACK routines the kernel calls (dtypes of ?syevd)
+        self.lapack: set = set()  # the LAPACK routines the kernel calls: {(routine, dtype)}
 
     # ---------------------------------------------------------------- helpers
     def fail(self, n, why: str):
@@ -545,6 +558,10 @@ class _Gen:
             return
         if t is _aten._linalg_eigh.default:
             return self.eigvalsh(n, val)
+        if t is _aten._linalg_solve_ex.default:
+            return self.solve(n, val)
+        if t is _aten._linalg_check_errors.default:
+            return self.check_errors(n)
         if not isinstance(val, torch.Tensor):
             self.fail(n, "an operation without one tensor result")
         if t in _FILLS:
@@ -936,7 +953,7 @@ class _Gen:
             self.fail(n, f"eigenvalues of dtype {A.dtype}")
         m = int(A.shape[-1])
         lwork, liwork = syevd_workspace(dt, m)
-        self.lapack.add(dt)
+        self.lapack.add(("syevd", dt))
         w = self.fresh(n, w_val)
         self.refs[n] = [w, None]
         ct = _CTYPES[dt]
@@ -954,6 +971,67 @@ class _Gen:
                   pad + "if (info != 0) *err = 2;",
                   pad + f"for (int64_t r = 0; r < {m}; ++r) {w.at(list(idx) + [ri])} = ev[r];"]
         _close(lines, depth)
+        self.emit(lines)
+
+    def solve(self, n, val):
+        """``_linalg_solve_ex(A, B)`` (``torch.linalg.solve``): per matrix of the broadcast batch, LAPACK
+        ``?getrf`` on a column-major copy of ``A`` and ``?getrs`` (``'N'``) on a column-major copy of ``B``
+        — what torch runs on the CPU, bit for bit.  Writes the solution, ``LU``, the pivots and ``info``
+        (``getrf``'s; a singular ``A`` is caught by the ``_linalg_check_errors`` node that follows)."""
+        A_node, B_node = n.args[0], n.args[1]
+        left = n.args[2] if len(n.args) > 2 else n.kwargs.get("left", True)
+        if not left:
+            self.fail(n, "left=False")
+        A, Bv = self.ref(A_node), self.ref(B_node)
+        x_val, lu_val, piv_val, info_val = val
+        dt = x_val.dtype
+        if A.dtype != dt or Bv.dtype != dt or dt not in (torch.float64, torch.float32):
+            self.fail(n, f"a solve in dtype {A.dtype}/{Bv.dtype}")
+        m = int(A.shape[-1])
+        vector = tuple(x_val.shape) == tuple(lu_val.shape[:-1]) and x_val.ndim == lu_val.ndim - 1
+        k = 1 if vector else int(x_val.shape[-1])
+        outs = [self.fresh(n, v) for v in val]
+        self.refs[n] = outs
+        X, LU, PIV, INFO = outs
+        self.lapack.update({("getrf", dt), ("getrs", dt)})
+        ct = _CTYPES[dt]
+        batch = tuple(x_val.shape[:-1] if vector else x_val.shape[:-2])  # A's and B's batches broadcast
+        lines, idx = _loops(batch, "b")
+        depth = _nloops(lines)
+        pad = "  " * depth
+        bi = list(idx)
+        mat = batch + (m, m)
+        rhs = batch + ((m,) if vector else (m, k))
+
+        def at_rhs(ref, r, j):
+            return ref.at(bi + [r] if vector else bi + [r, j], rhs)
+
+        sfx = _SHORT[dt]
+        lines += [pad + f"{ct} a[{m * m}], bx[{m * k}]; int ip[{m}]; int nn = {m}, nr = {k}, info = 0, info2 = 0;",
+                  pad + f"for (int64_t r = 0; r < {m}; ++r) for (int64_t c = 0; c < {m}; ++c) "
+                        f"a[r + c * {m}] = {A.at(bi + ['r', 'c'], mat)};",
+                  pad + f"for (int64_t r = 0; r < {m}; ++r) for (int64_t j = 0; j < {k}; ++j) "
+                        f"bx[r + j * {m}] = {at_rhs(Bv, 'r', 'j')};",
+                  pad + f"na_getrf_{sfx}(&nn, &nn, a, &nn, ip, &info);",
+                  pad + f'na_getrs_{sfx}("N", &nn, &nr, a, &nn, ip, bx, &nn, &info2);',
+                  pad + f"for (int64_t r = 0; r < {m}; ++r) for (int64_t j = 0; j < {k}; ++j) "
+                        f"{at_rhs(X, 'r', 'j')} = bx[r + j * {m}];",
+                  pad + f"for (int64_t r = 0; r < {m}; ++r) for (int64_t c = 0; c < {m}; ++c) "
+                        f"{LU.at(bi + ['r', 'c'], mat)} = a[r + c * {m}];",
+                  pad + f"for (int64_t r = 0; r < {m}; ++r) {PIV.at(bi + ['r'], batch + (m,))} = ip[r];",
+                  pad + f"{INFO.at(bi, batch)} = info;"]
+        _close(lines, depth)
+        self.emit(lines)
+
+    def check_errors(self, n):
+        """``_linalg_check_errors(info, api, is_matrix)``: a nonzero ``info`` sets the error flag 3
+        (:class:`CKernel` raises ``LinAlgError``, as torch does eagerly)."""
+        info = self.ref(n.args[0])
+        lines, idx = _loops(info.shape)
+        depth = _nloops(lines)
+        lines.append("  " * depth + f"if ({info.at(idx)} != 0) *err = 3;")
+        _close(lines, depth)
+        self.refs[n] = None
         self.emit(lines)
 
     def view_backward(self, n, val):
@@ -1219,21 +1297,22 @@ def generate(gm: torch.fx.GraphModule, args: Sequence[Tensor], n_carry: int) -> 
     return "\n".join(src), {dt: n for dt, n in sizes.items()}
 
 
-def _lapack_decls(dtypes) -> List[str]:
-    """The LAPACK routines a kernel calls, as pointers set by ``na_set_lapack(fns)`` (fns in the order of
-    :data:`_LAPACK`) when the library is loaded; nothing for a kernel that calls none."""
-    if not dtypes:
+def _lapack_decls(used) -> List[str]:
+    """The LAPACK routines ``used`` (``{(routine, dtype)}``) as pointers set by ``na_set_lapack(fns)`` (fns
+    in the order of :data:`_LAPACK`) when the library is loaded; nothing for a kernel that calls none."""
+    if not used:
         return []
     ptrs = lapack_pointers()
-    lines = []
-    for (name, dt), p in zip(_LAPACK, ptrs):
-        if dt in dtypes and not p:
-            raise UnsupportedOp(f"LAPACK: torch's CPU library does not export {name}")
-        ct = _CTYPES[dt]
-        lines.append(f"typedef void (*na_syevd_{_SHORT[dt]}_t)(const char*, const char*, const int*, {ct}*, "
-                     f"const int*, {ct}*, {ct}*, const int*, int*, const int*, int*);")
-        lines.append(f"static na_syevd_{_SHORT[dt]}_t na_syevd_{_SHORT[dt]} = 0;")
-    sets = [f"  na_syevd_{_SHORT[dt]} = (na_syevd_{_SHORT[dt]}_t)fns[{i}];" for i, (_, dt) in enumerate(_LAPACK)]
+    lines, sets = [], []
+    for i, ((routine, dt), p) in enumerate(zip(_LAPACK, ptrs)):
+        if (routine, dt) not in used:
+            continue
+        if not p:
+            raise UnsupportedOp(f"LAPACK: torch's CPU library does not export {_symbol(routine, dt)}")
+        name = f"na_{routine}_{_SHORT[dt]}"
+        lines.append(f"typedef void (*{name}_t)({_LAPACK_SIG[routine].format(t=_CTYPES[dt])});")
+        lines.append(f"static {name}_t {name} = 0;")
+        sets.append(f"  {name} = ({name}_t)fns[{i}];")
     return [*lines, "void na_set_lapack(void** fns) {", *sets, "}"]
 
 
@@ -1303,6 +1382,8 @@ class CKernel:
         reached = self.fn(int(k0), int(k1), ptrs, self._wptr, ctypes.byref(self._err))
         if self._err.value == 2:
             raise torch.linalg.LinAlgError(f"linalg.eigh: the algorithm failed to converge (C kernel, step {reached})")
+        if self._err.value == 3:
+            raise torch.linalg.LinAlgError(f"torch.linalg.solve: the input matrix is singular (C kernel, step {reached})")
         if self._err.value:
             raise IndexError(f"C kernel: an index out of range at step {reached}")
         return out
