@@ -941,7 +941,7 @@ class _Gen:
         LAPACK ``?syevd`` with ``jobz = 'N'`` — what ``torch.linalg.eigvalsh`` runs eagerly (the graph's
         ``compute_v`` is the recording's, made under a dispatch mode; its eigenvectors are unread).  A
         failure to converge sets the error flag 2 (:class:`CKernel` raises ``LinAlgError``)."""
-        if any(u.target is not operator.getitem or u.args[1] != 0 for u in n.users):
+        if any(u.target is not operator.getitem or (u.args[1] != 0 and u.users) for u in n.users):
             self.fail(n, "eigenvectors (only the eigenvalues of eigvalsh are translated)")
         A = self.ref(n.args[0])
         uplo = n.args[1] if len(n.args) > 1 else n.kwargs.get("UPLO", "L")
@@ -961,15 +961,13 @@ class _Gen:
         lines, idx = _loops(lead, "b")
         depth = _nloops(lines)
         pad = "  " * depth
-        # the matrix indices: size-1 dims of A are skipped by _Ref.at, so give them literal zeros
-        ri, ci = ("r" if m > 1 else "0"), ("c" if m > 1 else "0")
         lines += [pad + f"{ct} a[{m * m}], ev[{m}], wk[{lwork}]; int iw[{liwork}];",
                   pad + f"int nn = {m}, lw = {lwork}, liw = {liwork}, info = 0;",
                   pad + f"for (int64_t r = 0; r < {m}; ++r) for (int64_t c = 0; c < {m}; ++c) "
-                        f"a[r + c * {m}] = {A.at(list(idx) + [ri, ci])};",
+                        f"a[r + c * {m}] = {A.at(list(idx) + ['r', 'c'])};",
                   pad + f'na_syevd_{_SHORT[dt]}("N", "{uplo}", &nn, a, &nn, ev, wk, &lw, iw, &liw, &info);',
                   pad + "if (info != 0) *err = 2;",
-                  pad + f"for (int64_t r = 0; r < {m}; ++r) {w.at(list(idx) + [ri])} = ev[r];"]
+                  pad + f"for (int64_t r = 0; r < {m}; ++r) {w.at(list(idx) + ['r'])} = ev[r];"]
         _close(lines, depth)
         self.emit(lines)
 
@@ -1050,9 +1048,9 @@ class _Gen:
                 gi = [v for d, v in enumerate(idx) if d != dim]
                 return f"({idx[dim]} == {index} ? {g.at(gi)} : ({ct})0)"
         else:
-            start, end, step = (list(n.args[3:6]) + [None, None, 1])[:3]
-            start = 0 if start is None else (start + size if start < 0 else start)
-            end = size if end is None else (end + size if end < 0 else end)
+            start, end, step = n.args[3:6]
+            start = start + size if start < 0 else start
+            end = end + size if end < 0 else end
             start, end = min(max(start, 0), size), min(max(end, 0), size)
 
             def expr(idx):
