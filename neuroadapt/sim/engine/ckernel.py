@@ -18,7 +18,9 @@ shapes) translated node by node into loops over the node's own shape and strides
   ``torch.linalg.solve`` likewise ``?getrf`` + ``?getrs`` on column-major copies.
 
 The chunk's ``while`` loop is a C ``for`` over the steps (:func:`generate`), the buffers of one step
-live in a workspace planned once (a buffer is reused after its last reader), and the source is
+live in a workspace planned once (a buffer is reused after its last reader), a carried pool whose new
+value reads nothing of its old one but each entry's own place is written in place at the end of the
+step (a record slot only where the step records into it), and the source is
 compiled with ``cc -Og`` (up to 8 members) or ``-O1``, ``-ffp-contract=off`` (no fast-math, no
 contraction: every operation rounds as the eager engine's does; libm's ``exp``/``sin`` may differ from
 torch's in the last bit).  An op outside
@@ -1129,6 +1131,139 @@ class _Gen:
         _close(lines, depth)
         self.emit(lines)
 
+    # ---------------------------------------------------------------- carried pools written in place
+    # A carried pool is the ``cat`` of its entries' new values; most of them are the record slots, each a
+    # ``where(this slot is recorded now, new value, old slots)`` over all of the chunk's record slots.
+    # Computed as they stand, each step would write every slot three times (the ``where``, the ``cat``,
+    # the staging copy) and copy the pool back.  Instead, where the ``cat``'s parts read nothing of the
+    # pool's input but their own place in it, the pool is written in place after every other node has
+    # run: a part that is its own old value is skipped, a ``where`` over its old value writes only where
+    # its condition holds, any other part is copied to its place.
+    def _plan_in_place(self, nodes, outs, out_idx: int) -> None:
+        """Candidates (checked as their nodes come, :meth:`_defer_where`, :meth:`_defer_cat`): a pool output
+        that is a 1-D ``cat`` read by nothing else, and its parts that are a view of a ``where`` read by
+        nothing else.  Their operands live to the end of the step."""
+        self.cat_cand: Dict[torch.fx.Node, int] = {}
+        self.where_cand: Dict[torch.fx.Node, Tuple[torch.fx.Node, torch.fx.Node, int]] = {}
+        self.view_cand: Dict[torch.fx.Node, torch.fx.Node] = {}
+        self.where_ok: Dict[torch.fx.Node, Tuple[int, int]] = {}
+        self.cat_ok: Dict[torch.fx.Node, Tuple[int, list]] = {}
+        carried = outs[1:]
+        self.carried_bases = {f"in{j}" for j in range(len(carried))}
+        self.where_spans: Dict[str, List[Tuple[int, int]]] = {}  # pool input -> candidate where places
+        for j, o in enumerate(carried):
+            if not (isinstance(o, torch.fx.Node) and o.target is _aten.cat.default and len(o.users) == 1
+                    and carried.count(o) == 1 and self._meta(o).ndim == 1):
+                continue
+            parts = list(o.args[0])
+            self.cat_cand[o] = j
+            off = 0
+            for p in parts:
+                if not isinstance(p, torch.fx.Node):
+                    break
+                self.last_use[p] = out_idx
+                W = p.args[0] if p.target in _VIEWS and p.args else None
+                if (isinstance(W, torch.fx.Node) and W.target is _aten.where.self and len(W.users) == 1
+                        and len(p.users) == 1 and parts.count(p) == 1):
+                    self.where_cand[W] = (p, o, off)
+                    self.view_cand[p] = W
+                    self.where_spans.setdefault(f"in{j}", []).append((off, off + int(self._meta(p).numel())))
+                    for a in W.args[:2]:
+                        if isinstance(a, torch.fx.Node):
+                            self.last_use[a] = out_idx
+                off += int(self._meta(p).numel())
+
+    def _defer_where(self, W) -> bool:
+        """Whether ``where(c, a, b)`` can be written into its pool in place: ``b`` is the pool input's own
+        elements at the place the ``where`` takes in the pool, contiguous."""
+        p, cat, off = self.where_cand[W]
+        j = self.cat_cand[cat]
+        b = self.refs.get(W.args[2]) if isinstance(W.args[2], torch.fx.Node) else None
+        v = self._meta(W)
+        if not (isinstance(b, _Ref) and b.base == f"in{j}" and b.off == off and tuple(b.shape) == tuple(v.shape)
+                and tuple(b.stride) == tuple(_contig(v.shape)) and isinstance(self.refs.get(W.args[0]), _Ref)
+                and isinstance(self.refs.get(W.args[1]), _Ref) and v.dtype in _CTYPES
+                and tuple(self._meta(p).shape) == (v.numel(),)):
+            return False
+        # its operands are read when the writes are made, after the step: none may read a place of a pool
+        # that another such where writes (the ``where`` writes come first, then the other parts)
+        for r in (self.refs[W.args[0]], self.refs[W.args[1]]):
+            if r.base in self.carried_bases:
+                lo = r.off
+                hi = r.off + 1 + sum((sz - 1) * st for sz, st in zip(r.shape, r.stride) if sz > 0)
+                if any(lo < b and a < hi for a, b in self.where_spans.get(r.base, [])):
+                    return False
+        self.where_ok[W] = (j, off)
+        return True
+
+    def _defer_cat(self, cat) -> bool:
+        """Whether pool output ``cat`` is written in place: no part reads its pool's input elsewhere than at
+        its own place.  If not, the parts deferred so far are computed here and the ``cat`` as usual."""
+        j = self.cat_cand[cat]
+        items, off, ok = [], 0, True
+        for p in cat.args[0]:
+            size = int(self._meta(p).numel())
+            if size == 0:
+                continue
+            if self.view_cand.get(p) in self.where_ok:
+                items.append(("where", self.view_cand[p], off))
+            else:
+                r = self.ref(p)
+                if r.base == f"in{j}" and r.off == off and (size <= 1 or tuple(r.stride) == (1,)) and len(r.shape) <= 1:
+                    items.append(("same", p, off))
+                elif r.base in self.carried_bases:
+                    ok = False  # it reads a pool that may be written in place before it is copied
+                else:
+                    items.append(("copy", p, off))
+            off += size
+        if ok:
+            self.cat_ok[cat] = (j, items)
+            return True
+        for p in cat.args[0]:  # computed as they stand, now (their operands are live to the end)
+            W = self.view_cand.get(p)
+            if W in self.where_ok:
+                del self.where_ok[W]
+                self.node(W, -1)
+                self.node(p, -1)
+        return False
+
+    def _in_place_writes(self, cat, kinds) -> None:
+        j, items = self.cat_ok[cat]
+        dt = self._meta(cat).dtype
+        ct = _CTYPES[dt]
+        for kind, x, off in items:
+            if kind not in kinds:
+                continue
+            if kind == "copy":
+                r = self.ref(x)
+                if int(math.prod(r.shape)) == 0:
+                    continue
+                flat = _Ref(f"in{j}", dt, tuple(r.shape), tuple(_contig(r.shape)), off)
+                self.elementwise(flat, lambda idx: _conv(r.at(idx), r.dtype, dt))
+                continue
+            W = x
+            v = self._meta(W)
+            shape = tuple(v.shape)
+            c, a = self.ref(W.args[0]), self.ref(W.args[1])
+            dst = _Ref(f"in{j}", dt, shape, tuple(_contig(shape)), off)
+            wct = _CTYPES[v.dtype]
+            lines, idx = _loops(shape)
+            depth = _nloops(lines)
+            # a condition that varies along the first dim only (the record slot) is tested once per slot
+            lead = len(shape) - len(c.shape)
+            slot_only = len(shape) >= 1 and shape[0] > 1 and all(
+                c.shape[d - lead] == 1 for d in range(max(1, lead), len(shape)))
+            test = f"{_val(c, list(idx[:1]) + ['0'] * (len(shape) - 1), shape, 'uint8_t', torch.bool)}"
+            body = f"{dst.at(idx)} = ({ct}){_conv(_val(a, idx, shape, wct, v.dtype), v.dtype, dt)};"
+            if slot_only:
+                lines.insert(1, "  " + f"if (!{test}) continue;")
+                lines.append("  " * depth + body)
+            else:
+                cond = _val(c, idx, shape, "uint8_t", torch.bool)
+                lines.append("  " * depth + f"if ({cond}) {body}")
+            _close(lines, depth)
+            self.emit(lines)
+
     # ---------------------------------------------------------------- driver
     def run(self, n_lead: int) -> Tuple[str, Dict[torch.dtype, int], List[Tuple[str, torch.dtype, int]]]:
         g = self.gm.graph
@@ -1149,6 +1284,7 @@ class _Gen:
                 # the pointer passed is the tensor's first element (data_ptr), not its storage's
                 self.refs[p] = _Ref(f"in{j - 2}", v.dtype, tuple(v.shape), tuple(v.stride()), 0)
             self.storage_of[p] = p
+        self._plan_in_place(nodes, outs, nodes.index(out_node))
         # storage liveness: a storage lives until the last use of any node that views it
         live_until: Dict[torch.fx.Node, int] = {}
         for i, n in enumerate(nodes):
@@ -1156,7 +1292,14 @@ class _Gen:
                 continue
             if not supported(n.target):
                 self.fail(n, "operation not translated to C")
-            self.node(n, i)
+            if n in self.where_cand and self._defer_where(n):
+                pass  # written into its pool after the step (:meth:`_in_place_writes`)
+            elif n in self.view_cand and self.view_cand[n] in self.where_ok:
+                pass
+            elif n in self.cat_cand and self._defer_cat(n):
+                pass
+            else:
+                self.node(n, i)
             root = self.storage_of.get(n)
             if root is not None:
                 live_until[root] = max(live_until.get(root, i), self.last_use.get(n, i))
@@ -1171,10 +1314,13 @@ class _Gen:
                     dt, off, sz = self.owned.pop(root)
                     self.ws.release(dt, off, sz)
                     del live_until[root]
-        # the carried outputs: staged (fresh contiguous) so that no output aliases another or an input
+        # the carried outputs: staged (fresh contiguous) so that no output aliases another or an input;
+        # a pool written in place (its parts read nothing of it but themselves) is written after them
         stage = []
         out_refs = []
         for j, o in enumerate(outs[1:]):
+            if o in self.cat_ok:
+                continue
             r = self.ref(o)
             size = int(math.prod(r.shape)) if r.shape else 1
             off = self.ws.alloc(r.dtype, size)
@@ -1187,6 +1333,10 @@ class _Gen:
             lines.append("  " * depth + f"{st.at(idx)} = {r.at(idx)};")
             _close(lines, depth)
             self.emit(lines)
+        for kinds in (("where",), ("copy",)):  # every where first: their operands may read the pools
+            for o in outs[1:]:
+                if o in self.cat_ok:
+                    self._in_place_writes(o, kinds)
         copies = []
         for (name, dt, size), (_, st) in zip(out_refs, stage):
             copies.append(f"  memcpy({name}, {st.base} + {st.off}, sizeof({_CTYPES[dt]}) * {size});")
