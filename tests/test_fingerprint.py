@@ -23,6 +23,36 @@ def test_equal_loops_have_equal_fingerprints():
     assert a == b
 
 
+def test_the_fingerprint_does_not_depend_on_how_the_process_was_started(monkeypatch):
+    """``neuroadapt run`` imports ``neuroadapt.cli``; ``python -m neuroadapt.cli`` runs it as ``__main__``:
+    a warm run must find the index entry either way."""
+    import sys
+
+    import neuroadapt.cli  # noqa: F401 - loaded, as under the console script
+
+    loop = wing_rock_loop()
+    with_cli = fingerprint(loop)
+    monkeypatch.delitem(sys.modules, "neuroadapt.cli")
+    assert fingerprint(loop) == with_cli
+
+
+def test_the_fingerprint_is_the_same_in_every_process():
+    """String hashes differ between processes (``PYTHONHASHSEED``), and with them a set's order: a set
+    among the settings (the entry points' set did) made every other warm run miss the index."""
+    import os
+    import subprocess
+    import sys
+
+    # a setting that is a set of 40 strings: its repr's order differs between the two seeds
+    code = ("import sys; sys.path.insert(0, 'tests'); from test_fingerprint import wing_rock_loop; "
+            "from neuroadapt.sim import loop; loop.SET_SETTING = frozenset(map(str, range(40))); "
+            "from neuroadapt.sim.engine.fingerprint import fingerprint; print(fingerprint(wing_rock_loop()))")
+    root = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+    outs = {subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True, cwd=root,
+                           env={**os.environ, "PYTHONHASHSEED": seed}).stdout for seed in ("1", "2")}
+    assert len(outs) == 1, outs
+
+
 def test_a_changed_number_changes_the_fingerprint():
     base = fingerprint(wing_rock_loop())
     assert fingerprint(wing_rock_loop(gamma=10.5)) != base

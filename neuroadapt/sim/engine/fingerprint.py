@@ -201,6 +201,19 @@ def _plain(v: Any, depth: int = 0) -> bool:
     return False
 
 
+def _stable_repr(v: Any) -> str:
+    """``repr`` of plain data with its frozensets' elements sorted: a set's order follows the string
+    hashes, which differ from process to process."""
+    if isinstance(v, frozenset):
+        return "frozenset({" + ", ".join(sorted(_stable_repr(e) for e in v)) + "})"
+    if isinstance(v, (tuple, list)):
+        inner = ", ".join(_stable_repr(e) for e in v)
+        return f"({inner},)" if isinstance(v, tuple) and len(v) == 1 else (f"({inner})" if isinstance(v, tuple) else f"[{inner}]")
+    if isinstance(v, dict):
+        return "{" + ", ".join(f"{_stable_repr(k)}: {_stable_repr(e)}" for k, e in v.items()) + "}"
+    return repr(v)
+
+
 _SOURCE_CACHE: Dict[str, bytes] = {}
 
 
@@ -227,6 +240,11 @@ def _library_dirs() -> tuple:
     return tuple(os.path.abspath(d) + os.sep for d in dirs if d)
 
 
+#: neuroadapt's entry points: loaded or not depending on how the process was started (``neuroadapt run``
+#: imports ``neuroadapt.cli``, ``python -m neuroadapt.cli`` runs it as ``__main__``), and no step runs them
+ENTRY_POINTS = frozenset({"neuroadapt.cli", "neuroadapt.__main__"})
+
+
 def _closure(names: Set[str]) -> Set[str]:
     """``names`` and, for every module outside the installed libraries (the user's and neuroadapt's
     code), the modules of the functions, classes and modules its globals name, transitively: a block
@@ -251,7 +269,7 @@ def _closure(names: Set[str]) -> Set[str]:
                 m = getattr(v, "__module__", None)
             else:
                 continue
-            if isinstance(m, str) and m in sys.modules and m not in out:
+            if isinstance(m, str) and m in sys.modules and m not in out and m not in ENTRY_POINTS:
                 todo.append(m)
     return out
 
@@ -260,9 +278,10 @@ def fingerprint(*objects: Any) -> Optional[str]:
     """The hash of ``objects`` and of the code they run (module docstring), or ``None`` when an
     object cannot be walked.
 
-    Every ``neuroadapt`` module loaded is part of the code; so is every module defining a class or
-    function met in the walk, with its plain-data module globals (settings changed at run time
-    count).  Torch's version and default dtype are included.
+    Every ``neuroadapt`` module loaded is part of the code, but the command-line entry points
+    (:data:`ENTRY_POINTS`: whether they are loaded depends on how the process was started); so is
+    every module defining a class or function met in the walk, with its plain-data module globals
+    (settings changed at run time count).  Torch's version and default dtype are included.
 
     Examples
     --------
@@ -277,8 +296,8 @@ def fingerprint(*objects: Any) -> Optional[str]:
         for o in objects:
             w.walk(o)
         libs = _library_dirs()
-        mods = _closure({n for n in list(sys.modules) if n == "neuroadapt" or n.startswith("neuroadapt.")}
-                        | w.modules)
+        mods = _closure({n for n in list(sys.modules) if (n == "neuroadapt" or n.startswith("neuroadapt."))
+                         and n not in ENTRY_POINTS} | w.modules)
         for name in sorted(mods):
             mod = sys.modules.get(name)
             if mod is None:
@@ -291,7 +310,7 @@ def fingerprint(*objects: Any) -> Optional[str]:
                 # settings: public scalars, and containers of plain data under UPPER_CASE names
                 # (private globals are caches and per-process state)
                 if not k.startswith("_") and (type(v) in _SIMPLE or (k.isupper() and _plain(v))):
-                    w.put("g", k, repr(v))
+                    w.put("g", k, _stable_repr(v))
     except (Unfingerprintable, RecursionError):
         return None
     return w.h.hexdigest()[:32]
