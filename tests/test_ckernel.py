@@ -201,6 +201,24 @@ def test_linear_solves_are_torchs_bit_for_bit(tmp_path):
 
 
 @needs_cc
+def test_determinants_are_torchs_bit_for_bit(tmp_path):
+    """``torch.linalg.det`` in the C kernel: LAPACK ``?getrf`` of ``A`` (of ``Aᵀ`` where ``A`` is contiguous,
+    as torch does), the pivots' sign times the diagonal's product — the same bits for a batch, a
+    transposed (strided) matrix, a singular one, 1 x 1 and float32."""
+    g = torch.Generator().manual_seed(5)
+    x = torch.randn(N, generator=g, dtype=torch.float64) * 3
+
+    def fn(p):
+        Ab = p[:64].reshape(4, 4, 4)
+        return [torch.linalg.det(Ab), torch.linalg.det(Ab[1].T), torch.linalg.det(p[64:73].reshape(3, 3) * 0),
+                torch.linalg.det(p[73:74].reshape(1, 1)), torch.linalg.det(Ab.float()),
+                torch.linalg.det(p[80:116].reshape(6, 6))]
+
+    want = _pack(fn(x))
+    assert torch.equal(run_c(fn, x, tmp_path), want)
+
+
+@needs_cc
 def test_eigenvalues_are_torchs_bit_for_bit(tmp_path):
     """``eigvalsh`` in the C kernel is LAPACK's ``?syevd`` as torch calls it: the same bits, for a batch of
     Gram matrices (positive semi-definite, rank-deficient ones among them, as concurrent learning's

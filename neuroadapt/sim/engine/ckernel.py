@@ -15,7 +15,8 @@ shapes) translated node by node into loops over the node's own shape and strides
 * the eigenvalues of ``torch.linalg.eigvalsh`` (``_linalg_eigh`` whose eigenvectors no node reads) are
   LAPACK's ``dsyevd``/``ssyevd`` from torch's own CPU library, called per matrix as torch calls it
   (``jobz = 'N'``, a column-major copy, the workspace torch's query gives): the eager engine's bits;
-  ``torch.linalg.solve`` likewise ``?getrf`` + ``?getrs`` on column-major copies.
+  ``torch.linalg.solve`` likewise ``?getrf`` + ``?getrs`` on column-major copies, ``torch.linalg.det``
+  ``?getrf`` and the pivots' sign times the diagonal's product.
 
 The chunk's ``while`` loop is a C ``for`` over the steps (:func:`generate`), the buffers of one step
 live in a workspace planned once (a buffer is reused after its last reader), a carried pool whose new
@@ -310,7 +311,7 @@ _OTHER = {_aten.cat.default, _aten.stack.default, _aten.where.self, _aten.index.
           _aten.addmm.default, _aten.mv.default, _aten.clamp.default, _aten.clamp.Tensor, _aten.clamp_min.default, _aten.clamp_max.default,
           _aten.pow.Tensor_Scalar, _aten.pow.Tensor_Tensor, _aten.pow.Scalar, _aten.where.ScalarSelf,
           _aten.where.ScalarOther, _aten.where.Scalar, operator.getitem, _aten._linalg_eigh.default, _aten._linalg_solve_ex.default,
-          _aten._linalg_check_errors.default,
+          _aten._linalg_check_errors.default, _aten._linalg_det.default,
           _aten.select_backward.default, _aten.slice_backward.default}
 #: In-place writes translated (into a buffer the step made: :meth:`_Gen.copy_into`).
 _IN_PLACE = {_aten.copy_.default, _aten.fill_.Tensor, _aten.fill_.Scalar}
@@ -564,6 +565,8 @@ class _Gen:
             return self.solve(n, val)
         if t is _aten._linalg_check_errors.default:
             return self.check_errors(n)
+        if t is _aten._linalg_det.default:
+            return self.det(n, val)
         if not isinstance(val, torch.Tensor):
             self.fail(n, "an operation without one tensor result")
         if t in _FILLS:
@@ -1020,6 +1023,39 @@ class _Gen:
                         f"{LU.at(bi + ['r', 'c'], mat)} = a[r + c * {m}];",
                   pad + f"for (int64_t r = 0; r < {m}; ++r) {PIV.at(bi + ['r'], batch + (m,))} = ip[r];",
                   pad + f"{INFO.at(bi, batch)} = info;"]
+        _close(lines, depth)
+        self.emit(lines)
+
+    def det(self, n, val):
+        """``_linalg_det(A)`` (``torch.linalg.det``) as torch computes it on the CPU: LAPACK ``?getrf`` of
+        ``A`` — of ``Aᵀ``, i.e. ``A``'s own row-major elements, where ``A`` is contiguous — then the sign of
+        the pivots' permutation times the product of ``LU``'s diagonal in index order."""
+        A = self.ref(n.args[0])
+        d_val, lu_val, piv_val = val
+        dt = d_val.dtype
+        if A.dtype != dt or dt not in (torch.float64, torch.float32):
+            self.fail(n, f"a determinant in dtype {A.dtype}")
+        transposed = self._meta(n.args[0]).is_contiguous()
+        m = int(A.shape[-1])
+        D, LU, PIV = (self.fresh(n, v) for v in val)
+        self.refs[n] = [D, LU, PIV]
+        self.lapack.add(("getrf", dt))
+        ct = _CTYPES[dt]
+        batch = tuple(A.shape[:-2])
+        lines, idx = _loops(batch, "b")
+        depth = _nloops(lines)
+        pad = "  " * depth
+        bi = list(idx)
+        place = f"r * {m} + c" if transposed else f"r + c * {m}"
+        lines += [pad + f"{ct} a[{m * m}]; int ip[{m}]; int nn = {m}, info = 0; int64_t odd = 0; {ct} p = 1;",
+                  pad + f"for (int64_t r = 0; r < {m}; ++r) for (int64_t c = 0; c < {m}; ++c) "
+                        f"a[{place}] = {A.at(bi + ['r', 'c'])};",
+                  pad + f"na_getrf_{_SHORT[dt]}(&nn, &nn, a, &nn, ip, &info);",
+                  pad + f"for (int64_t r = 0; r < {m}; ++r) {{ p = p * a[r + r * {m}]; odd += ip[r] != r + 1; }}",
+                  pad + f"{D.at(bi)} = ({ct})(1 - 2 * (odd % 2)) * p;",
+                  pad + f"for (int64_t r = 0; r < {m}; ++r) for (int64_t c = 0; c < {m}; ++c) "
+                        f"{LU.at(bi + ['r', 'c'])} = a[r + c * {m}];",
+                  pad + f"for (int64_t r = 0; r < {m}; ++r) {PIV.at(bi + ['r'])} = ip[r];"]
         _close(lines, depth)
         self.emit(lines)
 
