@@ -206,9 +206,11 @@ def _stable_repr(v: Any) -> str:
     hashes, which differ from process to process."""
     if isinstance(v, frozenset):
         return "frozenset({" + ", ".join(sorted(_stable_repr(e) for e in v)) + "})"
-    if isinstance(v, (tuple, list)):
+    if isinstance(v, list):
+        return "[" + ", ".join(_stable_repr(e) for e in v) + "]"
+    if isinstance(v, tuple):
         inner = ", ".join(_stable_repr(e) for e in v)
-        return f"({inner},)" if isinstance(v, tuple) and len(v) == 1 else (f"({inner})" if isinstance(v, tuple) else f"[{inner}]")
+        return f"({inner},)" if len(v) == 1 else f"({inner})"
     if isinstance(v, dict):
         return "{" + ", ".join(f"{_stable_repr(k)}: {_stable_repr(e)}" for k, e in v.items()) + "}"
     return repr(v)
