@@ -201,6 +201,26 @@ def test_linear_solves_are_torchs_bit_for_bit(tmp_path):
 
 
 @needs_cc
+def test_min_and_max_with_indices_follow_torch_on_ties_and_nan(tmp_path):
+    """``x.min(dim)`` / ``x.max(dim)``: the first extreme value and its index, the first NaN winning."""
+    x = torch.tensor([3.0, 1.0, 1.0, 2.0, float("nan"), 0.5, float("nan"), 4.0, -1.0, -1.0, 7.0, 7.0], dtype=torch.float64)
+    pool = torch.cat([x, torch.zeros(N - x.numel(), dtype=torch.float64)])
+
+    def fn(p):
+        m = p[:12].reshape(3, 4)
+        out = []
+        for f in (torch.min, torch.max):
+            for d in (0, 1):
+                v, i = f(m, d)
+                vk, ik = f(m, d, keepdim=True)
+                out += [v, i, vk, ik]
+        v, i = torch.min(p[:12].reshape(3, 4).T[:, 1:], 1)  # strided, NaN-free rows
+        return out + [v, i, *torch.max(p[8:12].to(torch.int64), 0)]
+
+    check(fn, pool, tmp_path)
+
+
+@needs_cc
 def test_determinants_are_torchs_bit_for_bit(tmp_path):
     """``torch.linalg.det`` in the C kernel: LAPACK ``?getrf`` of ``A`` (of ``Aᵀ`` where ``A`` is contiguous,
     as torch does), the pivots' sign times the diagonal's product — the same bits for a batch, a

@@ -311,7 +311,7 @@ _OTHER = {_aten.cat.default, _aten.stack.default, _aten.where.self, _aten.index.
           _aten.addmm.default, _aten.mv.default, _aten.clamp.default, _aten.clamp.Tensor, _aten.clamp_min.default, _aten.clamp_max.default,
           _aten.pow.Tensor_Scalar, _aten.pow.Tensor_Tensor, _aten.pow.Scalar, _aten.where.ScalarSelf,
           _aten.where.ScalarOther, _aten.where.Scalar, operator.getitem, _aten._linalg_eigh.default, _aten._linalg_solve_ex.default,
-          _aten._linalg_check_errors.default, _aten._linalg_det.default,
+          _aten._linalg_check_errors.default, _aten._linalg_det.default, _aten.min.dim, _aten.max.dim,
           _aten.select_backward.default, _aten.slice_backward.default}
 #: In-place writes translated (into a buffer the step made: :meth:`_Gen.copy_into`).
 _IN_PLACE = {_aten.copy_.default, _aten.fill_.Tensor, _aten.fill_.Scalar}
@@ -567,6 +567,8 @@ class _Gen:
             return self.check_errors(n)
         if t is _aten._linalg_det.default:
             return self.det(n, val)
+        if t in (_aten.min.dim, _aten.max.dim):
+            return self.minmax_dim(n, val)
         if not isinstance(val, torch.Tensor):
             self.fail(n, "an operation without one tensor result")
         if t in _FILLS:
@@ -1056,6 +1058,44 @@ class _Gen:
                   pad + f"for (int64_t r = 0; r < {m}; ++r) for (int64_t c = 0; c < {m}; ++c) "
                         f"{LU.at(bi + ['r', 'c'])} = a[r + c * {m}];",
                   pad + f"for (int64_t r = 0; r < {m}; ++r) {PIV.at(bi + ['r'])} = ip[r];"]
+        _close(lines, depth)
+        self.emit(lines)
+
+    def minmax_dim(self, n, val):
+        """``min(x, dim)`` / ``max(x, dim)`` with indices: along ``dim`` in index order, the first extreme
+        value and its index; the first NaN wins (value and index), as torch's CPU kernel has it."""
+        x = self.ref(n.args[0])
+        nd = len(x.shape)
+        dim = n.args[1] % max(1, nd)
+        keep = n.args[2] if len(n.args) > 2 else n.kwargs.get("keepdim", False)
+        size = int(x.shape[dim]) if nd else 1
+        if size == 0:
+            self.fail(n, "a reduction over an empty dim")
+        V, I = self.fresh(n, val[0]), self.fresh(n, val[1])
+        self.refs[n] = [V, I]
+        ct = x.ctype
+        op = "<" if n.target is _aten.min.dim else ">"
+        lines, idx = _loops(V.shape)
+        depth = _nloops(lines)
+        pad = "  " * depth
+        out_idx = list(idx)
+        if nd == 0:
+            at = lambda r: x.at([])  # noqa: E731
+        elif keep:
+            at = lambda r: x.at(out_idx[:dim] + [r] + out_idx[dim + 1:])  # noqa: E731
+        else:
+            at = lambda r: x.at(out_idx[:dim] + [r] + out_idx[dim:])  # noqa: E731
+        nan = x.dtype.is_floating_point
+        X = _Ref(x.base, x.dtype, tuple(max(2, s_) if d == dim else s_ for d, s_ in enumerate(x.shape)), x.stride, x.off)
+        at2 = (lambda r: X.at(out_idx[:dim] + [r] + (out_idx[dim + 1:] if keep else out_idx[dim:]))) if nd else at
+        lines += [pad + f"{ct} acc = {at('0')}; int64_t arg = 0;",
+                  pad + (f"if (!isnan(acc)) " if nan else "") + f"for (int64_t r = 1; r < {size}; ++r) {{",
+                  pad + f"  {ct} v = {at2('r')};",
+                  *([pad + "  if (isnan(v)) { acc = v; arg = r; break; }"] if nan else []),
+                  pad + f"  if (v {op} acc) {{ acc = v; arg = r; }}",
+                  pad + "}",
+                  pad + f"{V.at(idx)} = acc;",
+                  pad + f"{I.at(idx)} = arg;"]
         _close(lines, depth)
         self.emit(lines)
 
