@@ -8,8 +8,8 @@ shapes) translated node by node into loops over the node's own shape and strides
 * a view (``view``, ``slice``, ``select``, ``permute``, ``expand``, …) is no code: it reads its base's
   storage at the offset and strides the trace recorded;
 * an elementwise op is one loop nest over its output (inputs broadcast by zero strides);
-* a reduction (``sum``, ``amax``, ``any``, ``all``, ``linalg_vector_norm``, ``argmax``) is a loop nest
-  over the kept dimensions around one over the reduced ones, in index order;
+* a reduction (``sum``, ``amax``, ``any``, ``all``, ``linalg_vector_norm``, ``argmax``, ``min``/``max``
+  with indices) is a loop nest over the kept dimensions around one over the reduced ones, in index order;
 * ``cat``, ``stack``, ``index``, ``gather`` are copies with computed offsets, ``copy_`` into a buffer of
   the step's own (``dx[:, j] = v``) a copy in place;
 * the eigenvalues of ``torch.linalg.eigvalsh`` (``_linalg_eigh`` whose eigenvectors no node reads) are
