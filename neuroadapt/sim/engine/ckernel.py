@@ -33,6 +33,7 @@ Built libraries are cached beside the AOTInductor packages (``ckernel-<hash>.so`
 from __future__ import annotations
 
 import ctypes
+import functools
 import hashlib
 import math
 import operator
@@ -45,6 +46,8 @@ from dataclasses import dataclass
 from typing import Dict, List, Optional, Sequence, Tuple
 
 import torch
+
+from .tracer import where_text
 
 Tensor = torch.Tensor
 _aten = torch.ops.aten
@@ -398,6 +401,7 @@ def _symbol(routine: str, dtype: torch.dtype) -> str:
     return ("d" if dtype == torch.float64 else "s") + routine + "_"
 
 
+@functools.lru_cache(maxsize=1)
 def _torch_lapack():
     """torch's CPU library as a ``ctypes`` handle (the process has it loaded: the same routines torch calls)."""
     path = os.path.join(os.path.dirname(torch.__file__), "lib", "libtorch_cpu.so")
@@ -421,9 +425,9 @@ def lapack_pointers() -> List[int]:
 def syevd_workspace(dtype: torch.dtype, n: int) -> Tuple[int, int]:
     """``(lwork, liwork)`` of ``?syevd`` with ``jobz = 'N'`` for an ``n x n`` matrix: LAPACK's own workspace
     query, as torch makes it before its calls."""
-    name = {torch.float64: "dsyevd_", torch.float32: "ssyevd_"}.get(dtype)
-    if name is None:
+    if dtype not in (torch.float64, torch.float32):
         raise UnsupportedOp(f"eigenvalues of dtype {dtype}")
+    name = _symbol("syevd", dtype)
     try:
         fn = getattr(_torch_lapack(), name)
     except AttributeError:
@@ -479,8 +483,6 @@ class _Gen:
 
     # ---------------------------------------------------------------- helpers
     def fail(self, n, why: str):
-        from .tracer import where_text
-
         where = where_text(n.meta.get("where"))
         raise UnsupportedOp(f"{why} ({n.target} at node {n.name}" + (f", {where})" if where else ")"))
 
@@ -993,7 +995,7 @@ class _Gen:
         if A.dtype != dt or Bv.dtype != dt or dt not in (torch.float64, torch.float32):
             self.fail(n, f"a solve in dtype {A.dtype}/{Bv.dtype}")
         m = int(A.shape[-1])
-        vector = tuple(x_val.shape) == tuple(lu_val.shape[:-1]) and x_val.ndim == lu_val.ndim - 1
+        vector = tuple(x_val.shape) == tuple(lu_val.shape[:-1])
         k = 1 if vector else int(x_val.shape[-1])
         outs = [self.fresh(n, v) for v in val]
         self.refs[n] = outs
@@ -1078,19 +1080,16 @@ class _Gen:
         lines, idx = _loops(V.shape)
         depth = _nloops(lines)
         pad = "  " * depth
-        out_idx = list(idx)
-        if nd == 0:
-            at = lambda r: x.at([])  # noqa: E731
-        elif keep:
-            at = lambda r: x.at(out_idx[:dim] + [r] + out_idx[dim + 1:])  # noqa: E731
-        else:
-            at = lambda r: x.at(out_idx[:dim] + [r] + out_idx[dim:])  # noqa: E731
         nan = x.dtype.is_floating_point
+        # the reduced dim read at r even where x has one entry there (:meth:`_Ref.at` skips size-1 dims)
         X = _Ref(x.base, x.dtype, tuple(max(2, s_) if d == dim else s_ for d, s_ in enumerate(x.shape)), x.stride, x.off)
-        at2 = (lambda r: X.at(out_idx[:dim] + [r] + (out_idx[dim + 1:] if keep else out_idx[dim:]))) if nd else at
+
+        def at(r):
+            return X.at(idx[:dim] + [r] + idx[dim + (1 if keep else 0):]) if nd else x.at([])
+
         lines += [pad + f"{ct} acc = {at('0')}; int64_t arg = 0;",
                   pad + (f"if (!isnan(acc)) " if nan else "") + f"for (int64_t r = 1; r < {size}; ++r) {{",
-                  pad + f"  {ct} v = {at2('r')};",
+                  pad + f"  {ct} v = {at('r')};",
                   *([pad + "  if (isnan(v)) { acc = v; arg = r; break; }"] if nan else []),
                   pad + f"  if (v {op} acc) {{ acc = v; arg = r; }}",
                   pad + "}",
